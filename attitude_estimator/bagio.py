@@ -1,0 +1,269 @@
+"""Read rosbag2 bags (MCAP or SQLite 3) into a :class:`Recording`, ROS-free (rosbags, no rclpy).
+
+Topics (as written by :mod:`.convert`, documented in ``bags/README.md``):
+
+* ``/imu/data_raw`` — ``sensor_msgs/msg/Imu`` (or the bag's only Imu topic); sample times are
+  the header stamps, ``ros_convention.stamp_to_seconds(sec, nanosec)``, so offline results are
+  bit-identical to the live node's.
+* ``/ground_truth/attitude`` — ``geometry_msgs/msg/QuaternionStamped``, sensor → ENU world.
+  Matched to the IMU samples by header stamp: exactly (same nanosecond) for BROAD bags, whose
+  reference shares the IMU clock; for other bags (PX4 EKF2 at its own rate) interpolated by
+  slerp between the two neighbouring reference samples, NaN outside the reference's time span
+  and across reference gaps longer than :data:`MAX_REFERENCE_GAP` s.
+* ``/ground_truth/movement`` — ``std_msgs/msg/Bool`` per IMU sample (BROAD's motion phases),
+  matched by bag time = IMU header stamp; absent → ``movement is None``.
+
+``kind`` is ``"broad"`` if the movement topic is present, else ``"px4"`` if a reference is,
+else ``"imu"``. Every failure is a :class:`BagError` with a one-line message naming the bag.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from .recording import Recording
+from .ros_convention import quaternion_from_ros, stamp_to_seconds
+
+IMU_TOPIC = "/imu/data_raw"
+REFERENCE_TOPIC = "/ground_truth/attitude"
+MOVEMENT_TOPIC = "/ground_truth/movement"
+IMU_TYPE = "sensor_msgs/msg/Imu"
+REFERENCE_TYPE = "geometry_msgs/msg/QuaternionStamped"
+MOVEMENT_TYPE = "std_msgs/msg/Bool"
+MAX_REFERENCE_GAP = 1.0  # s: no interpolation across longer reference dropouts
+
+
+class BagError(Exception):
+    """A bag cannot be used; ``str(error)`` is one line naming the bag."""
+
+
+def _typestore():  # noqa: ANN202 - rosbags' Typestore
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _reason(error: BaseException) -> str:
+    text = " ".join(str(error).split())
+    return text or type(error).__name__
+
+
+class _Bag:
+    """An open bag: ``with _Bag(path) as bag`` → ``bag.reader`` (rosbags AnyReader)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def __enter__(self) -> _Bag:
+        from rosbags.highlevel import AnyReader
+
+        if not self.path.exists():
+            raise BagError(f"{self.path}: no such bag")
+        try:
+            self.reader = AnyReader([self.path], default_typestore=_typestore())
+            self.reader.open()
+        except Exception as error:  # rosbags raises several types for bad files
+            raise BagError(f"{self.path}: not a readable rosbag2 bag ({_reason(error)})") from None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.reader.close()
+
+    def topics(self) -> dict[str, str]:
+        """``{topic: msgtype}`` of every connection."""
+        return {c.topic: c.msgtype for c in self.reader.connections}
+
+    def messages(
+        self, topics: Iterable[str], start: int | None = None, stop: int | None = None
+    ) -> Iterator[tuple[str, str, int, bytes]]:
+        wanted = set(topics)
+        conns = [c for c in self.reader.connections if c.topic in wanted]
+        try:
+            for conn, bag_time, raw in self.reader.messages(conns, start=start, stop=stop):
+                yield conn.topic, conn.msgtype, bag_time, bytes(raw)
+        except BagError:
+            raise
+        except Exception as error:
+            raise BagError(f"{self.path}: corrupt or truncated bag ({_reason(error)})") from None
+
+    def decode(self, raw: bytes, msgtype: str) -> object:
+        try:
+            return self.reader.deserialize(raw, msgtype)
+        except Exception as error:
+            raise BagError(f"{self.path}: cannot decode a {msgtype} ({_reason(error)})") from None
+
+
+def bag_topics(path: str | Path) -> dict[str, str]:
+    """``{topic: msgtype}`` of a bag. Raises :class:`BagError`."""
+    with _Bag(path) as bag:
+        return bag.topics()
+
+
+def bag_time_span(path: str | Path) -> tuple[int, int]:
+    """(first, last) bag receive time, ns. Raises :class:`BagError` for an empty bag."""
+    with _Bag(path) as bag:
+        if bag.reader.message_count == 0:
+            raise BagError(f"{path}: bag holds no messages")
+        return bag.reader.start_time, bag.reader.end_time - 1
+
+
+def iter_raw(
+    path: str | Path,
+    topics: Iterable[str] | None = None,
+    start: int | None = None,
+    stop: int | None = None,
+) -> Iterator[tuple[str, str, int, bytes]]:
+    """Yield ``(topic, msgtype, bag_time_ns, raw_cdr)`` in bag-time order (for the player).
+
+    Args:
+        path: bag folder or ``.mcap`` / ``.db3`` file.
+        topics: topics to yield (all if ``None``); unknown topics raise :class:`BagError`.
+        start, stop: bag-time window ``[start, stop)``, ns (``None``: unbounded).
+    """
+    with _Bag(path) as bag:
+        available = bag.topics()
+        chosen = list(available) if topics is None else list(topics)
+        missing = [t for t in chosen if t not in available]
+        if missing:
+            raise BagError(
+                f"{path}: no topic {', '.join(missing)} (bag has {', '.join(sorted(available))})"
+            )
+        yield from bag.messages(chosen, start, stop)
+
+
+def imu_topic(topics: dict[str, str], path: str | Path = "") -> str:
+    """``/imu/data_raw`` if present, else the only Imu topic. Raises :class:`BagError`."""
+    if topics.get(IMU_TOPIC) == IMU_TYPE:
+        return IMU_TOPIC
+    imu = [t for t, m in topics.items() if m == IMU_TYPE]
+    if len(imu) == 1:
+        return imu[0]
+    if not imu:
+        raise BagError(f"{path}: no {IMU_TYPE} topic (bag has {', '.join(sorted(topics)) or 'none'})")
+    raise BagError(f"{path}: several Imu topics ({', '.join(sorted(imu))}) and no {IMU_TOPIC}")
+
+
+def _stamp_ns(header: object) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def load_bag(path: str | Path, require_reference: bool = False) -> Recording:
+    """Read a bag's IMU samples, reference attitude and motion phases (see module doc).
+
+    Args:
+        path: bag folder (with ``metadata.yaml``) or a single ``.mcap`` / ``.db3`` file.
+        require_reference: raise :class:`BagError` if the bag has no reference attitude.
+
+    Raises:
+        BagError: missing / corrupt / truncated bag, no IMU topic or no IMU message, no
+            reference although ``require_reference``.
+    """
+    path = Path(path)
+    with _Bag(path) as bag:
+        topics = bag.topics()
+        imu = imu_topic(topics, path)
+        has_ref = topics.get(REFERENCE_TOPIC) == REFERENCE_TYPE
+        has_mov = topics.get(MOVEMENT_TOPIC) == MOVEMENT_TYPE
+        if require_reference and not has_ref:
+            raise BagError(f"{path}: no ground truth ({REFERENCE_TOPIC}, {REFERENCE_TYPE})")
+        wanted = [imu] + [REFERENCE_TOPIC] * has_ref + [MOVEMENT_TOPIC] * has_mov
+        imu_ns, imu_sec, gyro, accel = [], [], [], []
+        ref_ns, ref_q, mov = [], [], {}
+        frame_id = ""
+        for topic, msgtype, bag_time, raw in bag.messages(wanted):
+            msg = bag.decode(raw, msgtype)
+            if topic == imu:
+                imu_ns.append(_stamp_ns(msg.header))
+                imu_sec.append(stamp_to_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec))
+                w, a = msg.angular_velocity, msg.linear_acceleration
+                gyro.append((w.x, w.y, w.z))
+                accel.append((a.x, a.y, a.z))
+                frame_id = frame_id or msg.header.frame_id
+            elif topic == REFERENCE_TOPIC:
+                q = msg.quaternion
+                ref_ns.append(_stamp_ns(msg.header))
+                ref_q.append(quaternion_from_ros((q.x, q.y, q.z, q.w)))
+            else:
+                mov[bag_time] = bool(msg.data)
+    if not imu_ns:
+        raise BagError(f"{path}: topic {imu} holds no messages")
+    stamps_ns = np.asarray(imu_ns, dtype=np.int64)
+    reference = None
+    if has_ref:
+        ref_ns_arr = np.asarray(ref_ns, dtype=np.int64).reshape(-1)
+        ref_q_arr = np.asarray(ref_q, dtype=np.float64).reshape(-1, 4)
+        if has_mov:
+            reference = match_exact(stamps_ns, ref_ns_arr, ref_q_arr)
+        else:
+            reference = interpolate_reference(stamps_ns, ref_ns_arr, ref_q_arr)
+    movement = np.array([mov.get(int(t), False) for t in stamps_ns]) if has_mov else None
+    stamps = np.asarray(imu_sec, dtype=np.float64)
+    dt = np.diff(stamps)
+    dt = dt[dt > 0]
+    kind = "broad" if has_mov else "px4" if has_ref else "imu"
+    return Recording(
+        name=path.stem if path.is_file() else path.name,
+        stamps=stamps,
+        gyro=np.asarray(gyro, dtype=np.float64),
+        accel=np.asarray(accel, dtype=np.float64),
+        reference=reference,
+        movement=movement,
+        kind=kind,
+        source=str(path),
+        frame_id=frame_id or "imu_link",
+        rate_hz=float(1.0 / np.median(dt)) if len(dt) else 0.0,
+        extra={"imu_topic": imu, "stamps_ns": stamps_ns},
+    )
+
+
+def match_exact(stamps_ns: np.ndarray, ref_ns: np.ndarray, ref_q: np.ndarray) -> np.ndarray:
+    """(N, 4) reference at exactly the IMU stamps (integer ns); NaN rows where none."""
+    out = np.full((len(stamps_ns), 4), np.nan)
+    if len(ref_ns) == 0:
+        return out
+    order = np.argsort(ref_ns, kind="stable")
+    ref_ns, ref_q = ref_ns[order], ref_q[order]
+    idx = np.clip(np.searchsorted(ref_ns, stamps_ns), 0, len(ref_ns) - 1)
+    hit = ref_ns[idx] == stamps_ns
+    out[hit] = ref_q[idx[hit]]
+    return out
+
+
+def interpolate_reference(
+    stamps_ns: np.ndarray, ref_ns: np.ndarray, ref_q: np.ndarray
+) -> np.ndarray:
+    """(N, 4) reference slerped to the IMU stamps.
+
+    For ``t_i ≤ t < t_{i+1}``: ``q(t) = q_i ⊗ exp(u · log(q_i⁻¹ ⊗ q_{i+1}))`` with
+    ``u = (t − t_i)/(t_{i+1} − t_i)``, the shorter arc (``q_{i+1}`` sign-flipped if needed).
+    NaN outside ``[t_0, t_last]`` and where ``t_{i+1} − t_i > MAX_REFERENCE_GAP``.
+    """
+    from . import quaternion as quat
+
+    out = np.full((len(stamps_ns), 4), np.nan)
+    ok = np.all(np.isfinite(ref_q), axis=1) & (np.linalg.norm(ref_q, axis=1) > 0.5)
+    ref_ns, ref_q = ref_ns[ok], ref_q[ok]
+    if len(ref_ns) == 0:
+        return out
+    order = np.argsort(ref_ns, kind="stable")
+    ref_ns, ref_q = ref_ns[order], quat.normalize(ref_q[order])
+    keep = np.r_[True, np.diff(ref_ns) > 0]
+    ref_ns, ref_q = ref_ns[keep], ref_q[keep]
+    if len(ref_ns) == 1:
+        out[stamps_ns == ref_ns[0]] = ref_q[0]
+        return out
+    inside = (stamps_ns >= ref_ns[0]) & (stamps_ns <= ref_ns[-1])
+    t = stamps_ns[inside]
+    i = np.clip(np.searchsorted(ref_ns, t, side="right") - 1, 0, len(ref_ns) - 2)
+    span = ref_ns[i + 1] - ref_ns[i]
+    u = ((t - ref_ns[i]) / span)[:, None]
+    q0, q1 = ref_q[i], ref_q[i + 1]
+    q1 = np.where((np.sum(q0 * q1, axis=1) < 0)[:, None], -q1, q1)
+    delta = quat.log(quat.multiply(quat.conjugate(q0), q1))
+    q = quat.normalize(quat.multiply(q0, quat.exp(u * delta)))
+    q[span > MAX_REFERENCE_GAP * 1e9] = np.nan
+    out[inside] = q
+    return out

@@ -1,0 +1,153 @@
+"""Estimator parameters: one frozen, validated dataclass.
+
+Every field carries metadata ``description``, ``unit``, ``min``, ``max`` (and ``choices`` for
+strings), which :meth:`EstimatorParameters.fields_doc` exposes so the ROS node can turn them into
+parameter descriptors. Construction validates every field and raises :class:`ValueError` naming
+the field and the reason; :meth:`EstimatorParameters.replace` returns a validated copy.
+
+The defaults work for a drone IMU sampled at 200–1000 Hz (and for the BROAD handheld IMU at
+285.7 Hz): they describe physical quantities (noise densities, time constants, thresholds),
+not values fitted to one recording.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+STANDARD_GRAVITY = 9.80665
+"""m/s², the conventional value (ISO 80000-3)."""
+
+
+def _field(default: Any, description: str, unit: str = "", minimum: float | None = None,
+           maximum: float | None = None, choices: tuple[str, ...] | None = None) -> Any:
+    """A dataclass field with the descriptor metadata the node publishes."""
+    meta = {"description": description, "unit": unit, "min": minimum, "max": maximum,
+            "choices": choices}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class EstimatorParameters:
+    """Configuration of :class:`attitude_estimator.estimator.AttitudeEstimator`.
+
+    Bounds are inclusive. Angles are radians, rates rad/s, times seconds.
+    """
+
+    # --- mode -------------------------------------------------------------------------------
+    use_ekf: bool = _field(True, "Fuse the accelerometer with an error-state EKF; "
+                                 "false integrates the gyro only")
+    integrator: str = _field("exponential", "Gyro integrator: 'exponential' q⊗exp(½ωΔt) "
+                             "(eq 1.10) or 'first_order' q+½q⊗ωΔt normalised (eq 1.9)",
+                             choices=("exponential", "first_order"))
+    world_frame: str = _field("enu", "World frame of the output orientation (REP-103 ENU, "
+                              "or NED)", choices=("enu", "ned"))
+    # --- time handling ----------------------------------------------------------------------
+    max_dt: float = _field(0.1, "Forward stamp gap above which the estimator re-initialises "
+                           "from the accelerometer (gyro bias kept)", "s", 1e-4, 10.0)
+    time_jump_threshold: float = _field(1.0, "Backward stamp jump above which the estimator "
+                                        "resets; smaller backward steps or equal stamps are "
+                                        "dropped as stale", "s", 0.0, 1e6)
+    # --- input validation -------------------------------------------------------------------
+    min_accel: float = _field(0.01, "Accelerometer norm below which a sample is rejected "
+                              "(zero / broken reading)", "m/s²", 0.0, 50.0)
+    max_accel: float = _field(16.0 * STANDARD_GRAVITY, "Accelerometer norm above which a "
+                              "sample is rejected (beyond a 16 g sensor range)", "m/s²",
+                              1.0, 2000.0)
+    max_rate: float = _field(35.0, "Angular-rate norm above which a sample is rejected "
+                             "(beyond a 2000 °/s sensor range)", "rad/s", 0.1, 200.0)
+    gravity: float = _field(STANDARD_GRAVITY, "Local gravity magnitude", "m/s²", 9.7, 9.9)
+    # --- EKF noise model --------------------------------------------------------------------
+    gyro_noise_density: float = _field(0.004, "Gyro angle random walk (white rate noise "
+                                       "density) driving the attitude error", "rad/s/√Hz",
+                                       1e-6, 1.0)
+    gyro_bias_random_walk: float = _field(2e-5, "Gyro bias random walk", "rad/s²/√Hz",
+                                          0.0, 0.1)
+    gyro_bias_initial_sigma: float = _field(0.01, "Initial standard deviation of each gyro "
+                                            "bias component", "rad/s", 1e-6, 1.0)
+    gyro_bias_max: float = _field(0.1, "Clip of each gyro bias component", "rad/s",
+                                  1e-4, 2.0)
+    init_tilt_sigma: float = _field(0.1, "Roll/pitch standard deviation after aligning from "
+                                    "the first accelerometer sample", "rad", 1e-4, 3.2)
+    accel_lowpass_tau: float = _field(3.0, "Time constant of the low-pass filter applied to "
+                                      "the accelerometer rotated into the (almost inertial) "
+                                      "world frame: cancels linear accelerations that average "
+                                      "out", "s", 0.0, 60.0)
+    gravity_direction_noise: float = _field(0.02, "Noise density of the filtered gravity "
+                                            "direction at rest", "rad/√Hz", 1e-5, 10.0)
+    motion_noise_gain: float = _field(1.0, "Extra gravity-direction noise density per unit "
+                                      "RMS of the normalised accelerometer-norm deviation "
+                                      "(| |a|-g |/g) and per rad/s of rotation rate "
+                                      "(motion-adaptive measurement noise)", "rad/√Hz",
+                                      0.0, 1000.0)
+    motion_tau: float = _field(3.0, "Time constant over which the motion level is averaged "
+                               "for the adaptive noise", "s", 0.0, 60.0)
+    gate_accel_deviation: float = _field(0.5, "Normalised accelerometer-norm deviation "
+                                         "| |a|-g |/g (averaged over one correction interval) "
+                                         "above which the gravity correction is skipped", "",
+                                         0.0, 20.0)
+    innovation_gate: float = _field(3.0, "Mahalanobis distance of the gravity innovation "
+                                    "above which its noise is inflated so the correction "
+                                    "stays at the gate (soft gating)", "σ", 0.5, 100.0)
+    correction_rate: float = _field(25.0, "Rate of the Kalman predict/update (the gyro is "
+                                    "integrated at the IMU rate in between)", "Hz", 1.0, 1000.0)
+    init_time: float = _field(1.0, "Fast-convergence phase after (re)initialisation: the "
+                              "low-pass filter averages and the measurement noise is not "
+                              "motion-inflated", "s", 0.0, 60.0)
+    # --- rest detection ---------------------------------------------------------------------
+    rest_rate_threshold: float = _field(math.radians(2.0), "Rest if the angular rate "
+                                        "deviates less than this from its mean (and the "
+                                        "mean is below gyro_bias_max)", "rad/s", 0.0, 1.0)
+    rest_accel_threshold: float = _field(0.5, "Rest if the accelerometer deviates less than "
+                                         "this from its mean", "m/s²", 0.0, 10.0)
+    rest_min_time: float = _field(1.5, "Time the rest conditions must hold before the bias "
+                                  "is updated from the gyro", "s", 0.0, 60.0)
+    rest_rate_sigma: float = _field(math.radians(0.05), "Allowance for residual motion in "
+                                    "the rest bias measurement (added to the gyro noise)",
+                                    "rad/s", 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            meta = f.metadata
+            if isinstance(f.default, bool):
+                if not isinstance(value, bool):
+                    raise ValueError(f"{f.name}: expected a bool, got {value!r}")
+                continue
+            if meta["choices"] is not None:
+                if value not in meta["choices"]:
+                    raise ValueError(f"{f.name}: {value!r} is not one of {meta['choices']}")
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{f.name}: expected a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"{f.name}: must be finite, got {value!r}")
+            lo, hi = meta["min"], meta["max"]
+            if (lo is not None and value < lo) or (hi is not None and value > hi):
+                raise ValueError(f"{f.name}: {value!r} {meta['unit']} outside "
+                                 f"[{lo}, {hi}]".replace("  ", " "))
+        if self.min_accel >= self.max_accel:
+            raise ValueError("min_accel must be below max_accel")
+        if self.rest_rate_threshold > self.gyro_bias_max + self.max_rate:
+            raise ValueError("rest_rate_threshold is larger than any admissible rate")
+
+    def replace(self, **changes: Any) -> EstimatorParameters:
+        """A validated copy with ``changes`` applied (unknown names → ValueError)."""
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ValueError(f"unknown parameter(s): {', '.join(unknown)}")
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def fields_doc(cls) -> dict[str, tuple[str, str, float | None, float | None]]:
+        """``{name: (description, unit, min, max)}`` for every field (choices: see metadata)."""
+        return {f.name: (f.metadata["description"], f.metadata["unit"], f.metadata["min"],
+                         f.metadata["max"]) for f in dataclasses.fields(cls)}
+
+    @classmethod
+    def field_metadata(cls) -> dict[str, dict[str, Any]]:
+        """``{name: {"description", "unit", "min", "max", "choices", "default"}}``."""
+        return {f.name: {**f.metadata, "default": f.default} for f in dataclasses.fields(cls)}

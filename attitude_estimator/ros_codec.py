@@ -1,0 +1,177 @@
+"""Raw CDR encode/decode of ``sensor_msgs/Imu`` and ``geometry_msgs/QuaternionStamped``.
+
+ROS-free (plain :mod:`struct`), so the node can take and publish serialized bytes and skip
+rclpy's Python message conversion, which costs more than the whole filter update.
+
+Wire format (OMG CDR / XCDR1 as produced by rmw_fastrtps and rmw_cyclonedds):
+
+* 4-byte encapsulation header: ``00 01 00 00`` little endian (``00 00 ..`` big endian);
+* every primitive is aligned to its own size, counted from the end of that header
+  (absolute offset 4);
+* ``std_msgs/Header``: ``stamp.sec`` int32, ``stamp.nanosec`` uint32, ``frame_id`` string =
+  uint32 length *including* the terminating NUL, then the bytes and the NUL;
+* then padding to the next multiple of 8 and the float64 fields in declaration order. For
+  ``Imu``: orientation (x, y, z, w), orientation_covariance[9], angular_velocity (x, y, z),
+  angular_velocity_covariance[9], linear_acceleration (x, y, z),
+  linear_acceleration_covariance[9] = 37 doubles. For ``QuaternionStamped``: x, y, z, w.
+
+Padding bytes carry no information (rclpy leaves them uninitialised); the encoders write zeros.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+ENCAPSULATION_LE = b"\x00\x01\x00\x00"
+ENCAPSULATION_BE = b"\x00\x00\x00\x00"
+_HEADER_OFFSET = 4  # CDR alignment counts from here
+IMU_DOUBLES = 37
+
+# Offsets (in doubles) of the Imu fields inside the 37-double block.
+ORIENTATION = 0
+ORIENTATION_COVARIANCE = 4
+ANGULAR_VELOCITY = 13
+ANGULAR_VELOCITY_COVARIANCE = 16
+LINEAR_ACCELERATION = 25
+LINEAR_ACCELERATION_COVARIANCE = 28
+
+_STAMP = {"<": struct.Struct("<iII"), ">": struct.Struct(">iII")}  # sec, nanosec, strlen
+_IMU_BLOCK = {"<": struct.Struct("<37d"), ">": struct.Struct(">37d")}
+# angular_velocity (3), angular_velocity_covariance[0], skip 8 doubles, linear_acceleration (3)
+_IMU_USED = {"<": struct.Struct("<4d64x3d"), ">": struct.Struct(">4d64x3d")}
+_ORIENTATION_BLOCK = struct.Struct("<13d")
+
+
+class CodecError(ValueError):
+    """The bytes are not a well-formed serialized message of the expected type."""
+
+
+class ImuSample(NamedTuple):
+    """The part of an Imu message the filter needs, decoded in one ``unpack_from``.
+
+    ``gyro``/``accel`` in rad/s and m/s²; ``gyro_cov0`` is angular_velocity_covariance[0]
+    (-1 means "no gyro" per the message definition); ``data_offset`` is where the 37-double
+    block starts, so an output Imu can be spliced from the input bytes.
+    """
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    gx: float
+    gy: float
+    gz: float
+    gyro_cov0: float
+    ax: float
+    ay: float
+    az: float
+    data_offset: int
+
+
+class Imu(NamedTuple):
+    """Every field of a ``sensor_msgs/Imu`` (quaternion in ROS order x, y, z, w)."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    orientation: tuple[float, ...]
+    orientation_covariance: tuple[float, ...]
+    angular_velocity: tuple[float, ...]
+    angular_velocity_covariance: tuple[float, ...]
+    linear_acceleration: tuple[float, ...]
+    linear_acceleration_covariance: tuple[float, ...]
+
+
+def _endianness(buf: bytes) -> str:
+    if len(buf) < 16 or buf[0] != 0:
+        raise CodecError("not a CDR buffer (short or unknown encapsulation)")
+    if buf[1] == 1:
+        return "<"
+    if buf[1] == 0:
+        return ">"
+    raise CodecError(f"unsupported CDR encapsulation {buf[:2].hex()}")
+
+
+def _header(buf: bytes, order: str) -> tuple[int, int, str, int]:
+    """Decode ``std_msgs/Header``; returns (sec, nanosec, frame_id, offset of the 8-aligned data)."""
+    sec, nanosec, length = _STAMP[order].unpack_from(buf, 4)
+    if length < 1 or 16 + length > len(buf):
+        raise CodecError(f"bad frame_id length {length}")
+    end = 16 + length  # one past the NUL
+    frame_id = buf[16 : end - 1].decode("utf-8", "replace")
+    data = end + (-(end - _HEADER_OFFSET) % 8)
+    return sec, nanosec, frame_id, data
+
+
+def decode_imu_sample(buf: bytes) -> ImuSample:
+    """Decode stamp, frame_id, angular velocity (+ covariance[0]) and acceleration of an Imu."""
+    order = _endianness(buf)
+    sec, nanosec, frame_id, data = _header(buf, order)
+    if data + 8 * IMU_DOUBLES > len(buf):
+        raise CodecError(f"Imu buffer too short: {len(buf)} bytes")
+    gx, gy, gz, gyro_cov0, ax, ay, az = _IMU_USED[order].unpack_from(
+        buf, data + 8 * ANGULAR_VELOCITY
+    )
+    return ImuSample(sec, nanosec, frame_id, gx, gy, gz, gyro_cov0, ax, ay, az, data)
+
+
+def decode_imu(buf: bytes) -> Imu:
+    """Decode every field of a serialized ``sensor_msgs/Imu``."""
+    order = _endianness(buf)
+    sec, nanosec, frame_id, data = _header(buf, order)
+    if data + 8 * IMU_DOUBLES > len(buf):
+        raise CodecError(f"Imu buffer too short: {len(buf)} bytes")
+    v = _IMU_BLOCK[order].unpack_from(buf, data)
+    return Imu(sec, nanosec, frame_id, v[0:4], v[4:13], v[13:16], v[16:25], v[25:28], v[28:37])
+
+
+def _string_field(frame_id: str) -> tuple[bytes, int]:
+    """frame_id as CDR bytes (uint32 length incl. NUL + bytes + NUL) and the pad to 8 after it."""
+    raw = frame_id.encode("utf-8")
+    end = 16 + len(raw) + 1
+    return raw, -(end - _HEADER_OFFSET) % 8
+
+
+_quaternion_structs: dict[int, tuple[struct.Struct, int]] = {}
+
+
+def encode_quaternion_stamped(
+    sec: int, nanosec: int, frame_id: str, x: float, y: float, z: float, w: float
+) -> bytes:
+    """Serialize a ``geometry_msgs/QuaternionStamped`` (little-endian CDR)."""
+    raw, pad = _string_field(frame_id)
+    key = len(raw)
+    entry = _quaternion_structs.get(key)
+    if entry is None:
+        entry = (struct.Struct(f"<4siII{key + 1}s{pad}x4d"), key)
+        _quaternion_structs[key] = entry
+    return entry[0].pack(ENCAPSULATION_LE, sec, nanosec, key + 1, raw, x, y, z, w)
+
+
+def encode_imu(msg: Imu) -> bytes:
+    """Serialize a ``sensor_msgs/Imu`` (little-endian CDR) from an :class:`Imu` tuple."""
+    raw, pad = _string_field(msg.frame_id)
+    head = struct.pack(f"<4siII{len(raw) + 1}s{pad}x", ENCAPSULATION_LE, msg.sec, msg.nanosec,
+                       len(raw) + 1, raw)
+    body = (
+        *msg.orientation, *msg.orientation_covariance, *msg.angular_velocity,
+        *msg.angular_velocity_covariance, *msg.linear_acceleration,
+        *msg.linear_acceleration_covariance,
+    )
+    if len(body) != IMU_DOUBLES:
+        raise CodecError(f"Imu needs {IMU_DOUBLES} doubles, got {len(body)}")
+    return head + _IMU_BLOCK["<"].pack(*body)
+
+
+def with_orientation(
+    buf: bytes,
+    data_offset: int,
+    xyzw: tuple[float, float, float, float],
+    covariance: tuple[float, ...],
+) -> bytes:
+    """A copy of the serialized little-endian Imu ``buf`` with orientation and its covariance
+    replaced (the first 13 doubles at ``data_offset``); everything else byte-identical."""
+    if buf[1] != 1:
+        raise CodecError("with_orientation needs a little-endian buffer")
+    end = data_offset + 8 * 13
+    return buf[:data_offset] + _ORIENTATION_BLOCK.pack(*xyzw, *covariance) + buf[end:]

@@ -1,0 +1,45 @@
+"""Baseline for the benchmark: the smallest Imu → QuaternionStamped node a user would write.
+
+Subscribes ``sensor_msgs/Imu`` on ``imu/data_raw`` (sensor-data QoS), publishes
+``geometry_msgs/QuaternionStamped`` on ``attitude`` (reliable, depth 10) with the input's
+header and orientation copied, and runs ``rclpy.spin``: no filtering at all, so whatever it
+costs per message is the price of rclpy message handling alone.
+"""
+
+from __future__ import annotations
+
+import rclpy
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+
+
+class Relay(Node):
+    """Copies ``header`` and ``orientation`` of every Imu into a QuaternionStamped."""
+
+    def __init__(self) -> None:
+        super().__init__("bench_relay")
+        self.publisher = self.create_publisher(QuaternionStamped, "attitude", 10)
+        self.create_subscription(Imu, "imu/data_raw", self.on_imu, qos_profile_sensor_data)
+
+    def on_imu(self, msg: Imu) -> None:
+        out = QuaternionStamped()
+        out.header = msg.header
+        out.quaternion = msg.orientation
+        self.publisher.publish(out)
+
+
+def main() -> None:
+    rclpy.init()
+    try:
+        rclpy.spin(Relay())
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,50 @@
+"""Shared pytest fixtures.
+
+DDS isolation: tests that touch DDS must run inside the private network namespace that
+``scripts/test`` sets up (``unshare -n`` + loopback, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+The ``rclpy_context`` fixture refuses to start otherwise, so DDS traffic never leaves loopback.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+
+
+def _require_isolation() -> None:
+    if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
+        pytest.fail(
+            "DDS tests must run with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST inside a private "
+            "network namespace: use scripts/test"
+        )
+
+
+@pytest.fixture(scope="session")
+def rclpy_context() -> Iterator[object]:
+    """rclpy initialised once for the session (default context); shut down at the end."""
+    _require_isolation()
+    import rclpy
+
+    rclpy.init()
+    try:
+        yield rclpy.get_default_context()
+    finally:
+        rclpy.try_shutdown()
+
+
+def spin_until(
+    executor: object, predicate: Callable[[], bool], timeout: float, step: float = 0.01
+) -> bool:
+    """Spin ``executor`` until ``predicate()`` is true or ``timeout`` seconds pass.
+
+    Returns the final value of the predicate. Never a fixed sleep: waits on DDS events.
+    """
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return predicate()
+        executor.spin_once(timeout_sec=step)
+    return True
