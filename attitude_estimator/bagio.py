@@ -40,7 +40,7 @@ class BagError(Exception):
     """A bag cannot be used; ``str(error)`` is one line naming the bag."""
 
 
-def _typestore():  # noqa: ANN202 - rosbags' Typestore
+def _typestore():
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
@@ -66,7 +66,8 @@ class _Bag:
             self.reader = AnyReader([self.path], default_typestore=_typestore())
             self.reader.open()
         except Exception as error:  # rosbags raises several types for bad files
-            raise BagError(f"{self.path}: not a readable rosbag2 bag ({_reason(error)})") from None
+            reason = f"corrupt, truncated or not a rosbag2 bag ({_reason(error)})"
+            raise BagError(f"{self.path}: {reason}") from None
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -100,6 +101,15 @@ def bag_topics(path: str | Path) -> dict[str, str]:
     """``{topic: msgtype}`` of a bag. Raises :class:`BagError`."""
     with _Bag(path) as bag:
         return bag.topics()
+
+
+def message_counts(path: str | Path) -> dict[str, int]:
+    """``{topic: message count}`` from the bag's index. Raises :class:`BagError`."""
+    with _Bag(path) as bag:
+        counts: dict[str, int] = {}
+        for conn in bag.reader.connections:
+            counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
+        return counts
 
 
 def bag_time_span(path: str | Path) -> tuple[int, int]:
@@ -142,7 +152,8 @@ def imu_topic(topics: dict[str, str], path: str | Path = "") -> str:
     if len(imu) == 1:
         return imu[0]
     if not imu:
-        raise BagError(f"{path}: no {IMU_TYPE} topic (bag has {', '.join(sorted(topics)) or 'none'})")
+        names = ", ".join(sorted(topics)) or "none"
+        raise BagError(f"{path}: no {IMU_TYPE} topic (bag has {names})")
     raise BagError(f"{path}: several Imu topics ({', '.join(sorted(imu))}) and no {IMU_TOPIC}")
 
 
@@ -239,7 +250,7 @@ def interpolate_reference(
 
     For ``t_i ≤ t < t_{i+1}``: ``q(t) = q_i ⊗ exp(u · log(q_i⁻¹ ⊗ q_{i+1}))`` with
     ``u = (t − t_i)/(t_{i+1} − t_i)``, the shorter arc (``q_{i+1}`` sign-flipped if needed).
-    NaN outside ``[t_0, t_last]`` and where ``t_{i+1} − t_i > MAX_REFERENCE_GAP``.
+    NaN outside ``[t_0, t_last]`` and strictly inside gaps ``t_{i+1} − t_i > MAX_REFERENCE_GAP``.
     """
     from . import quaternion as quat
 
@@ -264,6 +275,7 @@ def interpolate_reference(
     q1 = np.where((np.sum(q0 * q1, axis=1) < 0)[:, None], -q1, q1)
     delta = quat.log(quat.multiply(quat.conjugate(q0), q1))
     q = quat.normalize(quat.multiply(q0, quat.exp(u * delta)))
-    q[span > MAX_REFERENCE_GAP * 1e9] = np.nan
+    on_sample = (t == ref_ns[i]) | (t == ref_ns[i + 1])
+    q[(span > MAX_REFERENCE_GAP * 1e9) & ~on_sample] = np.nan
     out[inside] = q
     return out

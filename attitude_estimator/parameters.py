@@ -44,6 +44,11 @@ class EstimatorParameters:
                              choices=("exponential", "first_order"))
     world_frame: str = _field("enu", "World frame of the output orientation (REP-103 ENU, "
                               "or NED)", choices=("enu", "ned"))
+    gyro_latency: float = _field(0.0025, "Latency of the gyro relative to the true motion "
+                                 "(sensor filter group delay): the output orientation is "
+                                 "predicted this far ahead with the current bias-corrected "
+                                 "rate, q ⊗ exp(½ ω τ_lat); the internal state is not",
+                                 "s", 0.0, 0.05)
     # --- time handling ----------------------------------------------------------------------
     max_dt: float = _field(0.1, "Forward stamp gap above which the estimator re-initialises "
                            "from the accelerometer (gyro bias kept)", "s", 1e-4, 10.0)
@@ -60,9 +65,12 @@ class EstimatorParameters:
                              "(beyond a 2000 °/s sensor range)", "rad/s", 0.1, 200.0)
     gravity: float = _field(STANDARD_GRAVITY, "Local gravity magnitude", "m/s²", 9.7, 9.9)
     # --- EKF noise model --------------------------------------------------------------------
-    gyro_noise_density: float = _field(0.004, "Gyro angle random walk (white rate noise "
+    gyro_noise_density: float = _field(0.005, "Gyro angle random walk (white rate noise "
                                        "density) driving the attitude error", "rad/s/√Hz",
                                        1e-6, 1.0)
+    gyro_scale_noise: float = _field(0.0, "Rate-proportional gyro error (scale factor, "
+                                     "misalignment, g-sensitivity): adds (k·|ω|)² T to the "
+                                     "attitude process noise", "√s", 0.0, 1.0)
     gyro_bias_random_walk: float = _field(2e-5, "Gyro bias random walk", "rad/s²/√Hz",
                                           0.0, 0.1)
     gyro_bias_initial_sigma: float = _field(0.01, "Initial standard deviation of each gyro "
@@ -75,17 +83,25 @@ class EstimatorParameters:
                                       "the accelerometer rotated into the (almost inertial) "
                                       "world frame: cancels linear accelerations that average "
                                       "out", "s", 0.0, 60.0)
-    gravity_direction_noise: float = _field(0.02, "Noise density of the filtered gravity "
+    shock_threshold: float = _field(0.5, "Accelerometer-norm deviation ||a|-g| beyond which a "
+                                    "sample belongs to a shock / acceleration episode", "g",
+                                    0.01, 100.0)
+    shock_max_velocity: float = _field(8.0, "Velocity change over a shock episode above which "
+                                       "the episode counts as a sustained acceleration and "
+                                       "its samples are taken out of the gravity low-pass "
+                                       "(smaller ones average out and are kept)", "m/s",
+                                       0.0, 1000.0)
+    gravity_direction_noise: float = _field(0.006, "Noise density of the filtered gravity "
                                             "direction at rest", "rad/√Hz", 1e-5, 10.0)
-    motion_noise_gain: float = _field(1.0, "Extra gravity-direction noise density per unit "
-                                      "RMS of the normalised accelerometer-norm deviation "
-                                      "(| |a|-g |/g) and per rad/s of rotation rate "
-                                      "(motion-adaptive measurement noise)", "rad/√Hz",
-                                      0.0, 1000.0)
-    motion_tau: float = _field(3.0, "Time constant over which the motion level is averaged "
-                               "for the adaptive noise", "s", 0.0, 60.0)
-    gate_accel_deviation: float = _field(0.5, "Normalised accelerometer-norm deviation "
-                                         "| |a|-g |/g (averaged over one correction interval) "
+    gravity_rotation_noise: float = _field(0.0, "Rate-proportional gravity-direction noise "
+                                           "(centripetal and angular accelerations during "
+                                           "rotation): adds (k·|ω|)² to σ_dir²", "√s",
+                                           0.0, 10.0)
+    rest_gravity_noise_factor: float = _field(1.0, "Factor on the gravity-direction noise "
+                                              "while at rest (no linear acceleration)", "",
+                                              0.01, 10.0)
+    gate_accel_deviation: float = _field(1.0, "RMS over one correction interval of the "
+                                         "normalised accelerometer-norm deviation (|a|-g)/g "
                                          "above which the gravity correction is skipped", "",
                                          0.0, 20.0)
     innovation_gate: float = _field(3.0, "Mahalanobis distance of the gravity innovation "

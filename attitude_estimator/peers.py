@@ -57,13 +57,25 @@ def sample_period(recording: Recording) -> float:
     return float(np.median(steps))
 
 
+PEER_MODULES = {"vqf": "vqf", "fusion": "imufusion", "madgwick": "ahrs.filters"}
+"""The library each peer imports."""
+
+
+def check_available(names: list[str]) -> None:
+    """Import every named peer's library now (fail before any work); raises :class:`PeerError`."""
+    for name in names:
+        if name not in PEER_MODULES:
+            raise PeerError(f"unknown peer '{name}' (choose from {', '.join(PEER_MODULES)})")
+        _require(PEER_MODULES[name], name)
+
+
 def _vqf(gyro: np.ndarray, accel: np.ndarray, period: float) -> np.ndarray:
-    vqf = _require("vqf", "vqf")
+    vqf = _require(PEER_MODULES["vqf"], "vqf")
     return np.asarray(vqf.VQF(period).updateBatch(gyro, accel)["quat6D"])
 
 
 def _fusion(gyro: np.ndarray, accel: np.ndarray, period: float) -> np.ndarray:
-    imufusion = _require("imufusion", "fusion")
+    imufusion = _require(PEER_MODULES["fusion"], "fusion")
     ahrs = imufusion.Ahrs()
     ahrs.set_settings(
         imufusion.AhrsSettings(sample_rate=1.0 / period, convention=imufusion.CONVENTION_ENU)
@@ -79,7 +91,7 @@ def _fusion(gyro: np.ndarray, accel: np.ndarray, period: float) -> np.ndarray:
 
 
 def _madgwick(gyro: np.ndarray, accel: np.ndarray, period: float) -> np.ndarray:
-    filters = _require("ahrs.filters", "madgwick")
+    filters = _require(PEER_MODULES["madgwick"], "madgwick")
     return np.asarray(filters.Madgwick(gyr=gyro, acc=accel, Dt=period).Q)
 
 

@@ -93,7 +93,7 @@ def _endianness(buf: bytes) -> str:
 
 
 def _header(buf: bytes, order: str) -> tuple[int, int, str, int]:
-    """Decode ``std_msgs/Header``; returns (sec, nanosec, frame_id, offset of the 8-aligned data)."""
+    """Decode ``std_msgs/Header``: (sec, nanosec, frame_id, offset of the 8-aligned data)."""
     sec, nanosec, length = _STAMP[order].unpack_from(buf, 4)
     if length < 1 or 16 + length > len(buf):
         raise CodecError(f"bad frame_id length {length}")
@@ -113,6 +113,66 @@ def decode_imu_sample(buf: bytes) -> ImuSample:
         buf, data + 8 * ANGULAR_VELOCITY
     )
     return ImuSample(sec, nanosec, frame_id, gx, gy, gz, gyro_cov0, ax, ay, az, data)
+
+
+_U32 = struct.Struct("<I")
+_fast_structs: dict[int, tuple[struct.Struct, int]] = {}
+_MAX_CACHED = 64
+
+
+def _fast_struct(length: int) -> tuple[struct.Struct, int]:
+    """For a frame_id of ``length`` bytes (incl. NUL): the struct reading ``<4x i I`` stamp,
+    skipping length + frame_id + pad + 13 doubles, then angular_velocity (3), covariance[0],
+    8 skipped doubles, linear_acceleration (3); and the size of the whole message."""
+    entry = _fast_structs.get(length)
+    if entry is None:
+        end = 16 + length
+        pad = -(end - _HEADER_OFFSET) % 8
+        entry = (struct.Struct(f"<4xiI{4 + length}x{pad}x104x4d64x3d"),
+                 end + pad + 8 * IMU_DOUBLES)
+        if len(_fast_structs) < _MAX_CACHED:
+            _fast_structs[length] = entry
+    return entry
+
+
+def decode_imu_fast(buf: bytes) -> tuple:
+    """Little-endian fast path of :func:`decode_imu_sample` in two ``unpack_from`` calls.
+
+    Returns the plain tuple ``(sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az, header_end)``
+    where ``header_end`` is the offset just past frame_id's NUL (see
+    :func:`quaternion_stamped_from_header`). Raises :class:`CodecError` for anything that is
+    not a complete little-endian Imu (use :func:`decode_imu_sample` for big endian).
+    """
+    try:
+        if buf[0] != 0 or buf[1] != 1:
+            raise CodecError("not little-endian CDR")
+        (length,) = _U32.unpack_from(buf, 12)
+        if length < 1 or 16 + length + 8 * IMU_DOUBLES > len(buf):
+            raise CodecError(f"bad frame_id length {length} for {len(buf)} bytes")
+        unpacker, size = _fast_struct(length)
+        if size > len(buf):
+            raise CodecError(f"Imu buffer too short: {len(buf)} < {size} bytes")
+        return (*unpacker.unpack_from(buf), 16 + length)
+    except (struct.error, IndexError) as error:
+        raise CodecError(str(error)) from None
+
+
+def frame_id_of(buf: bytes) -> str:
+    """The header's frame_id (either byte order)."""
+    return _header(buf, _endianness(buf))[2]
+
+
+_QUATERNION_AFTER_PAD = tuple(struct.Struct(f"<{pad}x4d") for pad in range(8))
+
+
+def quaternion_stamped_from_header(
+    buf: bytes, header_end: int, x: float, y: float, z: float, w: float
+) -> bytes:
+    """A serialized ``QuaternionStamped`` whose header is copied byte for byte from the
+    little-endian message ``buf`` (any type starting with a ``std_msgs/Header``), followed by
+    the quaternion; ``header_end`` as returned by :func:`decode_imu_fast`."""
+    pad = -(header_end - _HEADER_OFFSET) % 8
+    return ENCAPSULATION_LE + buf[4:header_end] + _QUATERNION_AFTER_PAD[pad].pack(x, y, z, w)
 
 
 def decode_imu(buf: bytes) -> Imu:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import random
@@ -42,7 +43,7 @@ ROOT = BENCH.parent
 VENV_BIN = ROOT / ".venv" / "bin"
 PYTHON = str(VENV_BIN / "python") if (VENV_BIN / "python").exists() else sys.executable
 BROAD = Path("/work/shared/datasets/broad")
-_ISOLATED = "ATTITUDE_BENCH_ISOLATED"
+_ISOLATED = "ATTITUDE_ESTIMATOR_ISOLATION"  # same variable as scripts/isolated
 _STAMP = struct.Struct("<iI")
 _QUATERNION = struct.Struct("<4d")
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -52,11 +53,14 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 def ensure_isolated(script: str, argv: list[str]) -> str:
     """Re-exec ``script`` in a private network namespace unless already isolated.
 
-    Returns how DDS is isolated: ``"netns"`` or ``"domain <id>"`` (fallback).
+    Same rules as ``scripts/isolated``. Returns how DDS is isolated: ``"netns"`` or
+    ``"domain <id>"`` (fallback).
     """
-    if os.environ.get(_ISOLATED):
+    if os.environ.get(_ISOLATED) and os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST":
         return os.environ[_ISOLATED]
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    for name in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS"):
+        env.pop(name, None)
     if shutil.which("unshare") and subprocess.run(
         ["unshare", "-n", "true"], capture_output=True
     ).returncode == 0:
@@ -65,9 +69,10 @@ def ensure_isolated(script: str, argv: list[str]) -> str:
         cmd = ["unshare", "-n", "sh", "-c", inner, "sh", sys.executable, script, *argv]
         os.execvpe("unshare", cmd, env)
     domain = random.randint(1, 101)
-    env.update(ROS_DOMAIN_ID=str(domain), **{_ISOLATED: f"domain {domain}"})
+    env.update(ROS_DOMAIN_ID=str(domain), **{_ISOLATED: "domain"})
+    os.environ.clear()
     os.environ.update(env)
-    return env[_ISOLATED]
+    return f"domain {domain}"
 
 
 # --------------------------------------------------------------------------- processes
@@ -102,10 +107,11 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.returncode
 
 
-def imu_source(rate: float, stamps_out: str | None = None, wait: int = 1) -> subprocess.Popen:
-    """Start ``bench/imu_source.py`` (JSON lines on its stdout)."""
+def imu_source(rate: float, stamps_out: str | None = None, wait: int = 1,
+               extra: list[str] | None = None) -> subprocess.Popen:
+    """Start ``bench/imu_source.py`` (JSON lines on its stdout); ``extra``: more options."""
     cmd = [PYTHON, str(BENCH / "imu_source.py"), "--rate", str(rate), "--wait-subscribers",
-           str(wait)]
+           str(wait), *(extra or [])]
     if stamps_out:
         cmd += ["--stamps-out", stamps_out]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
@@ -145,7 +151,8 @@ class Collector:
 
     Records for each message the header stamp and the receive time (both int ns,
     CLOCK_REALTIME); with ``check_quaternion`` also counts outputs whose quaternion is not
-    finite or not unit (|‖q‖ − 1| > 1e-6) and keeps the last quaternion (x, y, z, w).
+    finite or not unit (|‖q‖ − 1| > 1e-6), keeps the last quaternion (x, y, z, w) and records
+    each output's tilt from level, degrees: 2·arccos(√(w² + z²)) (ENU world).
     """
 
     def __init__(self, node: object, topic: str = "attitude", check_quaternion: bool = False):
@@ -163,6 +170,7 @@ class Collector:
         self.stamps = array("q")
         self.received = array("q")
         self.invalid = 0
+        self.tilts = array("d")
         self.last_quaternion: tuple[float, ...] | None = None
 
     def publisher_count(self) -> int:
@@ -193,9 +201,13 @@ class Collector:
         (length,) = struct.unpack_from("<I", buf, 12)
         end = 16 + length
         q = _QUATERNION.unpack_from(buf, end + (-(end - 4) % 8))
-        norm = sum(v * v for v in q) ** 0.5
-        if not all(v == v and abs(v) != float("inf") for v in q) or abs(norm - 1.0) > 1e-6:
+        norm = math.sqrt(sum(v * v for v in q))
+        if not all(math.isfinite(v) for v in q) or abs(norm - 1.0) > 1e-6:
             self.invalid += 1
+            self.tilts.append(math.nan)
+        else:
+            _, _, z, w = q
+            self.tilts.append(math.degrees(2.0 * math.acos(min(1.0, math.sqrt(w * w + z * z)))))
         self.last_quaternion = q
 
     def run_for(self, seconds: float) -> None:
@@ -219,7 +231,7 @@ def _percentile(values: list[float], p: float) -> float:
     if not values:
         return float("nan")
     values = sorted(values)
-    return values[min(len(values) - 1, int(round(p / 100 * (len(values) - 1))))]
+    return values[min(len(values) - 1, round(p / 100 * (len(values) - 1)))]
 
 
 def measure_rate(collector: Collector, consumer: subprocess.Popen, rate: float,
@@ -250,13 +262,15 @@ def measure_rate(collector: Collector, consumer: subprocess.Popen, rate: float,
         sent.frombytes(f.read())
     os.unlink(stamps_file)
     inputs = sum(1 for s in sent if t_a <= s < t_b)
-    got = [(r - s) * 1e-3 for s, r in zip(collector.stamps[first:], collector.received[first:])
+    got = [(r - s) * 1e-3 for s, r in zip(collector.stamps[first:], collector.received[first:],
+                                              strict=True)
            if t_a <= s < t_b]
     seconds = (t_b - t_a) * 1e-9
     return {
         "rate_hz": rate, "input_hz": inputs / seconds, "output_hz": len(got) / seconds,
         "inputs": inputs, "outputs": len(got), "delivered_pct": 100.0 * len(got) / max(inputs, 1),
         "cpu_us_per_msg": 1e6 * (cpu_b - cpu_a) / max(inputs, 1),
+        "cpu_us_per_output": 1e6 * (cpu_b - cpu_a) / max(len(got), 1),
         "cpu_sched_us_per_msg": 1e6 * (run_b - run_a) / max(inputs, 1),
         "cpu_pct": 100.0 * (cpu_b - cpu_a) / seconds,
         "publisher_cpu_pct": 100.0 * (pub_b - pub_a) / seconds,
@@ -301,6 +315,9 @@ def bench_consumer(collector: Collector, name: str, cmd: list[str], rates: list[
             stop(consumer)
     assert consumer is not None
     try:
+        cpu_a, t_a = cpu_seconds(consumer.pid), time.monotonic()
+        collector.run_for(window / 2)
+        idle_pct = 100.0 * (cpu_seconds(consumer.pid) - cpu_a) / (time.monotonic() - t_a)
         points = []
         for rate in rates:
             point = measure_rate(collector, consumer, rate, warmup, window)
@@ -313,7 +330,7 @@ def bench_consumer(collector: Collector, name: str, cmd: list[str], rates: list[
     finally:
         code = stop(consumer)
     return {"command": cmd, "startup_s": sorted(times)[len(times) // 2], "startup_all_s": times,
-            "exit_code": code, "points": points}
+            "idle_cpu_pct": idle_pct, "exit_code": code, "points": points}
 
 
 def rate_label(rate: float) -> str:
@@ -332,7 +349,7 @@ def bench_core(trials: int, repeats: int) -> dict:
     files = sorted(BROAD.glob("*.hdf5"))[:trials]
     recordings = [load_broad(f) for f in files]
     rec = recordings[0]
-    rows = list(zip(rec.stamps.tolist(), rec.gyro.tolist(), rec.accel.tolist()))
+    rows = list(zip(rec.stamps.tolist(), rec.gyro.tolist(), rec.accel.tolist(), strict=True))
     result: dict = {"trial": rec.name, "samples": len(rows)}
     for use_ekf in (True, False):
         params = EstimatorParameters().replace(use_ekf=use_ekf)
@@ -361,12 +378,13 @@ def bench_core(trials: int, repeats: int) -> dict:
 
 # --------------------------------------------------------------------------- report
 def machine() -> dict:
-    model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
-                  if line.startswith("model name")), platform.processor())
+    with open("/proc/cpuinfo") as f:
+        model = next((line.split(":", 1)[1].strip() for line in f
+                      if line.startswith("model name")), platform.processor())
     try:
         from importlib.metadata import version
         rclpy_version = version("ros-jazzy-rclpy")
-    except Exception:  # noqa: BLE001 - any packaging layout
+    except Exception:  # any packaging layout
         rclpy_version = "?"
     return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
             "rclpy": rclpy_version, "rmw": os.environ.get("RMW_IMPLEMENTATION",
@@ -378,30 +396,39 @@ def table(results: dict) -> str:
     m = results["machine"]
     lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy "
              f"{m['rclpy']}, {m['rmw']}, load {m['load_avg_1min']:.2f}, DDS {results['isolation']}",
-             "", "| consumer | rate | in Hz | CPU µs/msg | CPU % | delivered % | p50 µs | p99 µs |",
-             "|---|---|---|---|---|---|---|---|"]
+             "", "| consumer | rate | in Hz | out Hz | CPU µs/input | (schedstat) | "
+             "CPU µs/output | CPU % | delivered % | p50 µs | p99 µs |", "|---" * 11 + "|"]
     dds = results["dds"]
     for name, res in dds.items():
         for p in res["points"]:
             lines.append(
                 f"| {name} | {rate_label(p['rate_hz'])} | {p['input_hz']:.0f} | "
-                f"{p['cpu_us_per_msg']:.1f} | {p['cpu_pct']:.0f} | {p['delivered_pct']:.2f} | "
+                f"{p['output_hz']:.0f} | {p['cpu_us_per_msg']:.1f} | "
+                f"{p['cpu_sched_us_per_msg']:.1f} | {p['cpu_us_per_output']:.1f} | "
+                f"{p['cpu_pct']:.0f} | "
+                f"{p['delivered_pct']:.2f} | "
                 f"{p['latency_p50_us']:.0f} | {p['latency_p99_us']:.0f} |")
     if "node" in dds and "relay" in dds:
-        lines += ["", "| rate | node/relay CPU per msg | node/relay p50 latency |", "|---|---|---|"]
-        for pn, pr in zip(dds["node"]["points"], dds["relay"]["points"]):
+        lines += ["", "| rate | node/relay CPU per input | (schedstat) | per output | "
+                  "node/relay p50 latency |", "|---|---|---|---|---|"]
+        for pn, pr in zip(dds["node"]["points"], dds["relay"]["points"], strict=True):
             lines.append(f"| {rate_label(pn['rate_hz'])} | "
                          f"{pn['cpu_us_per_msg'] / pr['cpu_us_per_msg']:.2f} | "
+                         f"{pn['cpu_sched_us_per_msg'] / pr['cpu_sched_us_per_msg']:.2f} | "
+                         f"{pn['cpu_us_per_output'] / pr['cpu_us_per_output']:.2f} | "
                          f"{pn['latency_p50_us'] / pr['latency_p50_us']:.2f} |")
-    lines += ["", "| consumer | start-up to first output, s (median) |", "|---|---|"]
-    lines += [f"| {name} | {res['startup_s']:.2f} |" for name, res in dds.items()]
+    lines += ["", "| consumer | start-up to first output, s (median) | idle CPU % |",
+              "|---|---|---|"]
+    lines += [f"| {name} | {res['startup_s']:.2f} | {res['idle_cpu_pct']:.1f} |"
+              for name, res in dds.items()]
     core = results.get("core")
     if core:
         lines += ["", f"core ({core['trial']}, {core['samples']} samples): "
                   f"{core['update_us_ekf_on']:.1f} µs/sample EKF on, "
                   f"{core['update_us_ekf_off']:.1f} µs/sample EKF off; offline "
                   f"{core['offline_samples_per_s']:.0f} samples/s over {core['offline_trials']} "
-                  f"trials (mean inclination RMSE {core['offline_mean_inclination_rmse_deg']:.2f}°)"]
+                  "trials (mean inclination RMSE "
+                  f"{core['offline_mean_inclination_rmse_deg']:.2f}°)"]
     lines += [""] + [f"{'PASS' if ok else 'FAIL'}: {text}" for text, ok in results["checks"]]
     return "\n".join(lines)
 
@@ -411,11 +438,12 @@ def checks(results: dict) -> list[tuple[str, bool]]:
     out = []
     dds = results["dds"]
     if "node" in dds and "relay" in dds:
-        for pn, pr in zip(dds["node"]["points"], dds["relay"]["points"]):
+        for pn, pr in zip(dds["node"]["points"], dds["relay"]["points"], strict=True):
             if pn["rate_hz"] in (1000.0, 4000.0):
-                ratio = pn["cpu_us_per_msg"] / pr["cpu_us_per_msg"]
-                out.append((f"node CPU/msg {ratio:.2f} × relay at {rate_label(pn['rate_hz'])} "
-                            "(≤ 0.5)", ratio <= 0.5))
+                for per in ("msg", "output"):
+                    ratio = pn[f"cpu_us_per_{per}"] / pr[f"cpu_us_per_{per}"]
+                    out.append((f"node CPU per {'input' if per == 'msg' else per} {ratio:.2f} × "
+                                f"relay at {rate_label(pn['rate_hz'])} (≤ 0.5)", ratio <= 0.5))
             if pn["rate_hz"] == 1000.0:
                 out.append((f"node delivers {pn['delivered_pct']:.2f} % at 1k (≥ 99 %)",
                             pn["delivered_pct"] >= 99.0))

@@ -3,7 +3,10 @@
 Publishes ``sensor_msgs/Imu`` on ``imu/data_raw`` (sensor-data QoS) at a fixed rate on an
 absolute schedule: message k is due at ``t0 + k / rate`` (monotonic clock); each wake-up sends
 every message that is due, so the mean rate is exact even when the OS wakes us late, and the
-process sleeps between wake-ups instead of spinning (the consumers need the other core).
+process sleeps between wake-ups instead of spinning (the consumers need the other core). After
+a stall longer than ``--max-burst`` (20 ms) the slots beyond that are skipped and counted
+(``skipped``) instead of being flooded out back to back: the stamps then show the stall as a
+gap, like a real driver that was descheduled.
 ``--rate 0`` publishes back to back as fast as rclpy can.
 
 Each message's ``header.stamp`` is the send time on CLOCK_REALTIME (``time.time_ns()``), so a
@@ -15,8 +18,13 @@ noise (constant yaw rate keeps the specific force level), covariances on the dia
 orientation_covariance[0] = −1 (no orientation). Messages are serialized once (a ring of
 templates) and only the stamp bytes are patched per send, so the publisher stays cheap.
 
+``--malformed F`` replaces a fraction F of the messages by a bad one (see :class:`Malformer`:
+NaN / ±Inf / 1e30 in a random gyro or accel component, zero accel, a stale stamp) and
+``--gap-every S`` pauses sending for ``--gap`` s about every S s (a forward stamp gap).
+
 Run ``python bench/imu_source.py --help``; at the end (SIGINT/SIGTERM or ``--duration``) it
-prints a JSON summary and, with ``--stamps-out FILE``, writes every sent stamp (int64 ns).
+prints a JSON summary and, with ``--stamps-out FILE``, writes every good message's stamp (int64
+ns).
 """
 
 from __future__ import annotations
@@ -101,6 +109,37 @@ class ImuTemplates:
         return self.prefix + _STAMP.pack(*divmod(stamp_ns, 1_000_000_000)) + tail
 
 
+class Malformer:
+    """Bad messages for the soak run, one kind chosen uniformly per call.
+
+    Kinds: ``nan``, ``inf`` (±Inf) and ``huge`` (±1e30) in one random gyro/accel component,
+    ``zero_accel`` (accel = 0), ``stale`` (stamp equal to the previous one or 1 µs … 50 ms
+    older). Every kind must be rejected by the estimator, so none of them yields an output.
+    """
+
+    KINDS = ("nan", "inf", "huge", "zero_accel", "stale")
+
+    def __init__(self, seed: int = 2, frame_id: str = "imu_link") -> None:
+        self.rng = random.Random(seed)
+        self.frame_id = frame_id
+        self.counts = dict.fromkeys(self.KINDS, 0)
+
+    def make(self, stamp_ns: int, previous_stamp_ns: int) -> bytes:
+        kind = self.rng.choice(self.KINDS)
+        self.counts[kind] += 1
+        values = [0.0, 0.0, YAW_RATE, 0.0, 0.0, GRAVITY]
+        if kind in ("nan", "inf", "huge"):
+            sign = self.rng.choice((-1.0, 1.0))
+            bad = {"nan": math.nan, "inf": sign * math.inf, "huge": sign * 1e30}[kind]
+            values[self.rng.randrange(6)] = bad
+        elif kind == "zero_accel":
+            values[3:] = [0.0, 0.0, 0.0]
+        else:
+            back = self.rng.choice((0, 1_000, 1_000_000, 50_000_000))
+            stamp_ns = previous_stamp_ns - back
+        return serialize_imu(stamp_ns, gyro=values[:3], accel=values[3:], frame_id=self.frame_id)
+
+
 def _lower_timer_slack() -> None:
     """Ask Linux for 10 µs timer slack (default 50 µs) so sleeps end closer to the deadline."""
     try:
@@ -140,29 +179,51 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     print(json.dumps({"event": "started"}), flush=True)
     stamps = array("q")
     publish = publisher.publish
+    malformer = Malformer(frame_id=args.frame_id) if args.malformed > 0 else None
+    chance = random.Random(3).random
     period = 1.0 / args.rate if args.rate > 0 else 0.0
-    start = time.monotonic()
+    begin = start = time.monotonic()
     end = start + args.duration if args.duration > 0 else math.inf
-    sent = 0
+    next_gap = start + args.gap_every if args.gap_every > 0 else math.inf
+    sent = gaps = skipped = 0
+    max_burst = max(1, round(args.max_burst * args.rate))
+    stamp = 0
     while not stop.requested:
         now = time.monotonic()
         if now >= end:
             break
+        if now >= next_gap:  # pause: the schedule's missed slots are dropped, not caught up
+            time.sleep(args.gap)
+            gaps += 1
+            next_gap += args.gap_every
+            now = time.monotonic()
+            if period:
+                start += max(int((now - start) / period) - sent, 0) * period
         due = int((now - start) / period) + 1 if period else sent + 64
+        if period and due - sent > max_burst:  # woken very late: skip, don't flood
+            skipped += due - sent - max_burst
+            start += (due - sent - max_burst) * period
+            due = sent + max_burst
         while sent < due:
-            stamp = time.time_ns()
-            publish(templates.next(stamp))
-            stamps.append(stamp)
+            previous, stamp = stamp, time.time_ns()
+            if malformer is not None and chance() < args.malformed:
+                publish(malformer.make(stamp, previous))
+                stamp = previous  # the next stale message refers to the last good stamp
+            else:
+                publish(templates.next(stamp))
+                stamps.append(stamp)
             sent += 1
         if period:
             time.sleep(max(0.0, start + sent * period - time.monotonic()))
-    elapsed = time.monotonic() - start
+    elapsed = time.monotonic() - begin
     if args.stamps_out:
         with open(args.stamps_out, "wb") as out:
             stamps.tofile(out)
     node.destroy_node()
     rclpy.try_shutdown()
-    return {"event": "done", "sent": sent, "seconds": elapsed, "rate": sent / max(elapsed, 1e-9)}
+    return {"event": "done", "sent": sent, "good": len(stamps), "seconds": elapsed,
+            "rate": sent / max(elapsed, 1e-9), "gaps": gaps,
+            "skipped": skipped, "malformed": malformer.counts if malformer else {}}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -173,7 +234,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--frame-id", default="imu_link")
     parser.add_argument("--wait-subscribers", type=int, default=1)
     parser.add_argument("--match-timeout", type=float, default=20.0, help="s")
-    parser.add_argument("--stamps-out", help="write sent stamps (int64 ns) to this file")
+    parser.add_argument("--stamps-out", help="write good messages' stamps (int64 ns) here")
+    parser.add_argument("--malformed", type=float, default=0.0, help="fraction of bad messages")
+    parser.add_argument("--gap-every", type=float, default=0.0, help="s between pauses; 0 = none")
+    parser.add_argument("--gap", type=float, default=0.15, help="pause length, s")
+    parser.add_argument("--max-burst", type=float, default=0.02,
+                        help="s of messages sent back to back after a late wake-up; slots "
+                        "further behind are skipped (counted), not flooded")
     summary = run(parser.parse_args(argv))
     print(json.dumps(summary), flush=True)
     return 0

@@ -157,3 +157,41 @@ def test_big_endian_decodes() -> None:
     s = ros_codec.decode_imu_sample(buf)
     assert (s.sec, s.nanosec, s.frame_id) == (7, 9, "ab")
     assert (s.gx, s.gy, s.gz, s.gyro_cov0, s.ax, s.ay, s.az) == (13, 14, 15, 16, 25, 26, 27)
+
+
+@settings(max_examples=300, deadline=None)
+@given(imu_messages())
+def test_decode_imu_fast_equals_decode_imu_sample(msg: Imu) -> None:
+    buf = serialize_message(msg)
+    fast = ros_codec.decode_imu_fast(buf)
+    s = ros_codec.decode_imu_sample(buf)
+    assert fast[:2] == (s.sec, s.nanosec)
+    assert bits(fast[2:9]) == bits((s.gx, s.gy, s.gz, s.gyro_cov0, s.ax, s.ay, s.az))
+    assert fast[9] == 16 + len(msg.header.frame_id.encode()) + 1
+    assert ros_codec.frame_id_of(buf) == msg.header.frame_id
+
+
+@settings(max_examples=300, deadline=None)
+@given(imu_messages(), st.lists(doubles, min_size=4, max_size=4))
+def test_quaternion_stamped_from_header_equals_rclpy(msg: Imu, xyzw) -> None:
+    buf = serialize_message(msg)
+    ours = ros_codec.quaternion_stamped_from_header(buf, ros_codec.decode_imu_fast(buf)[9], *xyzw)
+    ref = QuaternionStamped(header=msg.header)
+    ref.quaternion.x, ref.quaternion.y, ref.quaternion.z, ref.quaternion.w = xyzw
+    frame = msg.header.frame_id
+    assert without_padding(ours, frame) == without_padding(serialize_message(ref), frame)
+    back = deserialize_message(ours, QuaternionStamped)
+    assert back.header == msg.header
+    q = back.quaternion
+    assert bits((q.x, q.y, q.z, q.w)) == bits(xyzw)
+
+
+@pytest.mark.parametrize(
+    "buf",
+    [b"", b"\x00\x01", b"\x00\x01\x00\x00" + bytes(12), b"\x00\x00" + bytes(400),
+     serialize_message(Imu())[:-1], b"\x00\x01\x00\x00" + bytes(8) + b"\xff\xff\xff\xff"
+     + bytes(400)],
+)
+def test_decode_imu_fast_refuses_what_it_cannot_read(buf: bytes) -> None:
+    with pytest.raises(ros_codec.CodecError):
+        ros_codec.decode_imu_fast(buf)

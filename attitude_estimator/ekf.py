@@ -1,0 +1,220 @@
+"""Error-state Kalman filter of the attitude estimator (runs at the correction rate).
+
+Error state ``x = (δθ, δb)`` (world-frame attitude error rad, gyro-bias error rad/s), reset to 0
+after every correction. Over an interval of ``T`` seconds in which the gyro was integrated at
+the IMU rate, the closed-form transition and noise are
+
+    F = [[I, −M], [0, I]],  M = Σ_k R(q_k) Δt_k,
+    Q = diag(σ_g² T I, σ_bw² T I)          (isotropic gyro noise is rotation invariant).
+
+``M`` comes from the accumulators ``T`` and ``S_ij = Σ q_i q_j Δt`` that the estimator keeps per
+sample (for a unit quaternion ``R(q)`` is linear in the products ``q_i q_j``).
+
+Measurements:
+
+* gravity direction: the horizontal components of the normalised, world-frame low-pass filtered
+  accelerometer, ``H = [[0, −1, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]`` (``ĝ ≈ z + z × δθ``), noise
+  ``σ_dir² / T`` (times ``rest_gravity_noise_factor²`` at rest); skipped when the interval's
+  RMS of ``(|a| − g)/g`` exceeds ``gate_accel_deviation``; soft-gated by Mahalanobis distance;
+* gyro bias at rest: the interval's mean rate, ``H = [0, I]``, noise ``σ_g²/T + σ_rest²``.
+
+Kalman algebra: filterpy. Measured on this machine (CPython 3.11, numpy 2.4, 6 states, 2
+measurements): ``KalmanFilter.predict() + update()`` ≈ 19 µs, the functional
+``filterpy.kalman.predict + update`` ≈ 22 µs, so the class is used for the common path
+(predict + gravity update, Joseph-form covariance update) and the functional ``update`` for the
+occasional 3-D rest measurement. The covariance is symmetrised after each correction.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from filterpy.kalman import update as kalman_update
+from numpy.typing import NDArray
+
+from .parameters import EstimatorParameters
+
+_REST_REFERENCE_TAU = 0.5  # s: slow reference the rest detector compares each interval with
+_H_GRAVITY = np.array([[0.0, -1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+_H_BIAS = np.hstack([np.zeros((3, 3)), np.eye(3)])
+
+
+def transition_matrix(acc: tuple[float, ...]) -> NDArray[np.float64]:
+    """``M = Σ R(q_k) Δt_k`` (3×3) from ``(T, Sxx, Syy, Szz, Sxy, Sxz, Syz, Swx, Swy, Swz)``."""
+    T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = acc
+    return np.array([
+        [T - 2.0 * (syy + szz), 2.0 * (sxy - swz), 2.0 * (sxz + swy)],
+        [2.0 * (sxy + swz), T - 2.0 * (sxx + szz), 2.0 * (syz - swx)],
+        [2.0 * (sxz - swy), 2.0 * (syz + swx), T - 2.0 * (sxx + syy)],
+    ])
+
+
+class GravityEkf:
+    """Covariance, measurements and rest detection of the error-state EKF."""
+
+    def __init__(self, params: EstimatorParameters) -> None:
+        p = params
+        self.params = p
+        self._qg = p.gyro_noise_density ** 2
+        self._qb = p.gyro_bias_random_walk ** 2
+        self._qs = p.gyro_scale_noise ** 2
+        self._rr = p.gravity_rotation_noise ** 2
+        self._kf = KalmanFilter(dim_x=6, dim_z=2)
+        self._kf.H = _H_GRAVITY.copy()
+        self._zero_x = np.zeros((6, 1))
+        self.reset()
+
+    def reset(self) -> None:
+        """Prior: tilt ``init_tilt_sigma``, heading unknown (π), bias ``gyro_bias_initial_sigma``."""
+        sb = self.params.gyro_bias_initial_sigma
+        self.P = np.diag([0.0, 0.0, 0.0, sb * sb, sb * sb, sb * sb])
+        self.initialise(keep_bias=True)
+
+    def initialise(self, keep_bias: bool) -> None:
+        """Fresh attitude covariance after an accelerometer alignment (bias block kept or not)."""
+        p = self.params
+        P = np.zeros((6, 6))
+        st = p.init_tilt_sigma
+        P[0, 0] = P[1, 1] = st * st
+        P[2, 2] = math.pi ** 2
+        if keep_bias:
+            P[3:, 3:] = self.P[3:, 3:]
+        else:
+            P[3:, 3:] = np.eye(3) * p.gyro_bias_initial_sigma ** 2
+        self.P = P
+        self.at_rest = False
+        self.gating_active = False
+        self._rest_time = 0.0
+        self._rest_ref: tuple[float, ...] | None = None
+        self._time = 0.0
+
+    # ------------------------------------------------------------------ propagation
+    def _transition(self, acc: tuple[float, ...]) -> tuple[NDArray, NDArray]:
+        T = acc[0]
+        F = np.eye(6)
+        F[:3, 3:] = -transition_matrix(acc)
+        Q = np.diag([self._qg * T] * 3 + [self._qb * T] * 3)
+        return F, Q
+
+    def propagate(self, acc: tuple[float, ...]) -> None:
+        """Covariance only (gyro-only mode): ``P ← F P Fᵀ + Q``."""
+        F, Q = self._transition(acc)
+        self.P = F @ self.P @ F.T + Q
+
+    def attitude_covariance(self, acc: tuple[float, ...]) -> NDArray[np.float64]:
+        """World-frame attitude covariance propagated from the last correction by ``acc``."""
+        P = self.P
+        M = transition_matrix(acc)
+        Ptb = P[:3, 3:] @ M.T
+        return (P[:3, :3] - Ptb - Ptb.T + M @ P[3:, 3:] @ M.T
+                + np.eye(3) * (self._qg * acc[0]))
+
+    def attitude_covariances(self, snaps: list) -> NDArray[np.float64]:
+        """Vectorised :meth:`attitude_covariance` for ``[(P, acc) | None, ...]`` (NaN for None)."""
+        n = len(snaps)
+        out = np.full((n, 3, 3), np.nan)
+        idx = [i for i, s in enumerate(snaps) if s is not None]
+        if not idx:
+            return out
+        P = np.array([snaps[i][0] for i in idx])
+        a = np.array([snaps[i][1] for i in idx])
+        T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = a.T
+        M = np.empty((len(idx), 3, 3))
+        M[:, 0, 0] = T - 2 * (syy + szz)
+        M[:, 0, 1] = 2 * (sxy - swz)
+        M[:, 0, 2] = 2 * (sxz + swy)
+        M[:, 1, 0] = 2 * (sxy + swz)
+        M[:, 1, 1] = T - 2 * (sxx + szz)
+        M[:, 1, 2] = 2 * (syz - swx)
+        M[:, 2, 0] = 2 * (sxz - swy)
+        M[:, 2, 1] = 2 * (syz + swx)
+        M[:, 2, 2] = T - 2 * (sxx + syy)
+        Mt = M.transpose(0, 2, 1)
+        Ptb = P[:, :3, 3:] @ Mt
+        C = (P[:, :3, :3] - Ptb - Ptb.transpose(0, 2, 1) + M @ P[:, 3:, 3:] @ Mt
+             + np.eye(3) * (self._qg * T)[:, None, None])
+        out[idx] = C
+        return out
+
+    # ------------------------------------------------------------------ correction
+    def _detect_rest(self, T: float, mot: tuple) -> tuple[float, float, float] | None:
+        """Update the rest detector; return the interval's mean rate if at rest for long enough."""
+        p = self.params
+        n, sgx, sgy, sgz, sg2, sax, say, saz, sa2, _ = mot
+        inv = 1.0 / n
+        mgx, mgy, mgz = sgx * inv, sgy * inv, sgz * inv
+        max_, may, maz = sax * inv, say * inv, saz * inv
+        var_g = max(sg2 * inv - (mgx * mgx + mgy * mgy + mgz * mgz), 0.0)
+        var_a = max(sa2 * inv - (max_ * max_ + may * may + maz * maz), 0.0)
+        ref = self._rest_ref
+        if ref is None:
+            ref = (mgx, mgy, mgz, max_, may, maz)
+        k = min(1.0, T / _REST_REFERENCE_TAU)
+        ref = tuple(r + k * (m - r) for r, m in zip(ref, (mgx, mgy, mgz, max_, may, maz),
+                                                     strict=True))
+        self._rest_ref = ref
+        dg = (mgx - ref[0]) ** 2 + (mgy - ref[1]) ** 2 + (mgz - ref[2]) ** 2 + var_g
+        da = (max_ - ref[3]) ** 2 + (may - ref[4]) ** 2 + (maz - ref[5]) ** 2 + var_a
+        bmax = p.gyro_bias_max
+        still = (dg < p.rest_rate_threshold ** 2 and da < p.rest_accel_threshold ** 2
+                 and abs(ref[0]) < bmax and abs(ref[1]) < bmax and abs(ref[2]) < bmax)
+        self._rest_time = self._rest_time + T if still else 0.0
+        self.at_rest = self._rest_time >= p.rest_min_time
+        return (mgx, mgy, mgz) if self.at_rest else None
+
+    def correct(self, acc: tuple[float, ...], mot: tuple, gravity_lp: tuple[float, float, float],
+                bias: tuple[float, float, float]):
+        """Predict over the interval, fuse gravity (and rest bias), return (δθ, new bias).
+
+        Returns ``(None, None)`` if nothing was fused (the covariance is still propagated).
+        """
+        p = self.params
+        T = acc[0]
+        self._time += T
+        kf = self._kf
+        F, Q = self._transition(acc)
+        if self._qs > 0.0:
+            Q[:3, :3] += np.eye(3) * (self._qs * mot[4] * T / mot[0])
+        kf.x = self._zero_x.copy()
+        kf.P = self.P
+        kf.F = F
+        kf.Q = Q
+        kf.predict()
+        fused = False
+        rest_rate = self._detect_rest(T, mot)
+        # ---- gravity direction (skipped when |a| is far from g over the interval)
+        m_rms = math.sqrt(mot[9] / mot[0]) / p.gravity
+        gx, gy, gz = gravity_lp
+        gn = math.sqrt(gx * gx + gy * gy + gz * gz)
+        self.gating_active = m_rms > p.gate_accel_deviation or gn <= 0.0
+        if not self.gating_active:
+            zx, zy = gx / gn, gy / gn
+            r = (p.gravity_direction_noise ** 2 + self._rr * mot[4] / mot[0]) / T
+            if rest_rate is not None:
+                r *= p.rest_gravity_noise_factor ** 2
+            P = kf.P
+            s00, s01, s11 = P[1, 1] + r, -P[1, 0], P[0, 0] + r
+            d2 = (s11 * zx * zx - 2.0 * s01 * zx * zy + s00 * zy * zy) / (s00 * s11 - s01 * s01)
+            gate2 = p.innovation_gate ** 2
+            if d2 > gate2:  # soft gate: inflate the noise so the innovation sits at the gate
+                r *= d2 / gate2
+            kf.update(np.array([[zx], [zy]]), R=np.eye(2) * r)
+            fused = True
+        x = kf.x.reshape(6)
+        P = kf.P
+        # ---- gyro bias at rest
+        if rest_rate is not None:
+            r = self._qg / T + p.rest_rate_sigma ** 2
+            z = np.array([rest_rate[0] - bias[0], rest_rate[1] - bias[1],
+                          rest_rate[2] - bias[2]])
+            x, P = kalman_update(x, P, z, np.eye(3) * r, _H_BIAS)
+            fused = True
+        self.P = 0.5 * (P + P.T)
+        if not fused:
+            return None, None
+        bmax = p.gyro_bias_max
+        new_bias = tuple(min(bmax, max(-bmax, b + float(d)))
+                         for b, d in zip(bias, x[3:], strict=True))
+        return (float(x[0]), float(x[1]), float(x[2])), new_bias

@@ -1,0 +1,484 @@
+"""Causal 6D attitude estimator: gyro integration + error-state EKF on gravity.
+
+State and conventions
+---------------------
+* ``q`` (w, x, y, z): unit quaternion, sensor → world, internally always ENU (gravity reaction
+  along +z); the NED output is ``r ⊗ q`` with ``r = (0, √½, √½, 0)`` the ENU → NED rotation.
+* Body rates multiply on the right: ``q_{k+1} = q_k ⊗ exp(½ (ω_k − b) Δt_k)`` (paper eq 1.10),
+  or ``normalise(q_k + ½ q_k ⊗ (ω_k − b) Δt_k)`` (eq 1.9, ``integrator="first_order"``).
+* Error state ``x = (δθ, δb)``: world-frame attitude error (``q_true = exp(½δθ) ⊗ q``, rad) and
+  gyro-bias error (rad/s). Because δθ lives in the world frame, the isotropic gyro noise enters
+  as ``Q_θθ = σ_g² T I`` over an interval ``T`` and ``δθ̇ = −R(q) δb``, so the transition over
+  a correction interval is ``F = [[I, −M], [0, I]]`` with ``M = Σ_k R(q_k) Δt_k``.
+
+Gravity measurement (VQF's almost-inertial low-pass)
+----------------------------------------------------
+Each accelerometer sample is rotated into the world frame with the current gyro-propagated
+orientation and low-pass filtered there (two cascaded first-order stages, time constant
+``accel_lowpass_tau / 2`` each). Linear accelerations that average out over ``τ`` cancel, while
+gravity stays put. Every correction the filter's corrections rotate the low-pass state along
+with ``q``, exactly as VQF's ``q_acc ⊗ LP(q_gyr ⊗ a)``. The measurement is the horizontal part
+``(ĝ_x, ĝ_y)`` of the normalised filtered vector; linearised, ``ĝ ≈ z + z × δθ`` so
+``H = [[0, −1, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]`` and the predicted measurement is 0.
+Its noise ``(σ_dir² + (k_m · motion)²) / T`` grows with the averaged accelerometer-norm
+deviation (motion-adaptive); a correction is skipped when the interval's mean deviation exceeds
+``gate_accel_deviation``, and softened (noise inflated to stay at the gate) when the innovation's
+Mahalanobis distance exceeds ``innovation_gate``.
+
+Rest detection
+--------------
+Per correction interval the mean and spread of gyro and accelerometer are compared with slow
+(0.5 s) references; when all stay under ``rest_rate_threshold`` / ``rest_accel_threshold`` for
+``rest_min_time``, the interval's mean rate is fused as a direct bias measurement
+(``H = [0, I]``, noise ``σ_g²/T + rest_rate_sigma²``).
+
+Speed
+-----
+Per-sample work is pure-Python scalar maths (``math`` on floats; numpy on 3-vectors costs more
+than the maths). The inlined quaternion algebra here is the estimator's own hot-path copy of
+:mod:`attitude_estimator.quaternion` (kept in this one module; the tests check it against that
+module). The Kalman algebra (filterpy) runs only at ``correction_rate``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .ekf import GravityEkf
+from .parameters import EstimatorParameters
+
+_SQRT_HALF = math.sqrt(0.5)
+_ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+class Outcome(str, enum.Enum):
+    """What :meth:`AttitudeEstimator.update` did with one sample."""
+
+    USED = "used"
+    INITIALISED = "initialised"
+    RESET = "reset"
+    GAP = "gap"
+    NON_FINITE = "non_finite"
+    ACCEL_ZERO = "accel_zero"
+    ACCEL_RANGE = "accel_range"
+    RATE_RANGE = "rate_range"
+    STALE_STAMP = "stale_stamp"
+    ZERO_STAMP = "zero_stamp"
+
+    @property
+    def accepted(self) -> bool:
+        """True if a valid estimate exists after this sample (it reached the state)."""
+        return self in _ACCEPTED
+
+
+_ACCEPTED = frozenset({Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP})
+_USED, _INITIALISED, _RESET, _GAP = Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP
+
+
+def _tilt_quaternion(ax: float, ay: float, az: float) -> tuple[float, float, float, float]:
+    """Sensor → ENU orientation with yaw 0 whose roll/pitch make ``a`` point up.
+
+    roll = atan2(a_y, a_z), pitch = atan2(−a_x, √(a_y² + a_z²)), q = q_z(0) ⊗ q_y(p) ⊗ q_x(r).
+    """
+    roll = math.atan2(ay, az)
+    pitch = math.atan2(-ax, math.sqrt(ay * ay + az * az))
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    return (cr * cp, sr * cp, cr * sp, -sr * sp)
+
+
+class AttitudeEstimator:
+    """Causal attitude estimator fed one IMU sample at a time (see module docstring)."""
+
+    def __init__(self, params: EstimatorParameters | None = None) -> None:
+        self.params = p = params if params is not None else EstimatorParameters()
+        self._ekf = p.use_ekf
+        self._exponential = p.integrator == "exponential"
+        self._min_a2 = p.min_accel * p.min_accel
+        self._max_a2 = p.max_accel * p.max_accel
+        self._max_w2 = p.max_rate * p.max_rate
+        self._max_dt = p.max_dt
+        self._jump = p.time_jump_threshold
+        self._latency = p.gyro_latency
+        self._init_time = p.init_time
+        self._shock = p.shock_threshold * p.gravity
+        self._shock_v2 = p.shock_max_velocity ** 2
+        self._g = p.gravity
+        self._inv_g = 1.0 / p.gravity
+        self._corr_interval = 1.0 / p.correction_rate
+        self._inv_tau_stage = 2.0 / p.accel_lowpass_tau if p.accel_lowpass_tau > 0 else 1e300
+        self._filter = GravityEkf(p)
+        self.counts: dict[str, int] = {o.value: 0 for o in Outcome}
+        self.reset()
+        self.counts = {o.value: 0 for o in Outcome}
+
+    # ----------------------------------------------------------------------------- state
+    def reset(self) -> None:
+        """Back to uninitialised (identity, zero bias, prior covariance); counts are kept."""
+        self.initialised = False
+        self.at_rest = False
+        self.gating_active = False
+        self._stamp = 0.0
+        self._q = self._out = (1.0, 0.0, 0.0, 0.0)
+        self._lat = (1.0, 0.0, 0.0, 0.0)
+        self._bias = (0.0, 0.0, 0.0)
+        self._filter.reset()
+        self._clear_interval()
+        self._lp = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._lp_n = 1.0
+        self._since_init = 0.0
+        self._shock_lp: tuple[float, ...] | None = None
+        self._shock_dv = (0.0, 0.0, 0.0)
+        self._in_shock = False
+
+    def _clear_interval(self) -> None:
+        # T, then Σ q_i q_j Δt for (xx, yy, zz, xy, xz, yz, wx, wy, wz), then motion sums
+        self._acc = (0.0,) * 10
+        # n, Σω (3), Σ|ω|², Σa (3), Σ|a|², Σ(|a|-g)²
+        self._mot = (0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def _initialise(self, stamp: float, ax: float, ay: float, az: float, keep_bias: bool) -> None:
+        """Align roll/pitch from one accelerometer sample (yaw 0); start the filters."""
+        self.initialised = True
+        self._stamp = stamp
+        self._q = self._out = _tilt_quaternion(ax, ay, az)
+        self._lat = (1.0, 0.0, 0.0, 0.0)
+        if not keep_bias:
+            self._bias = (0.0, 0.0, 0.0)
+        self._filter.initialise(keep_bias)
+        anorm = math.sqrt(ax * ax + ay * ay + az * az)
+        self._lp = (0.0, 0.0, anorm, 0.0, 0.0, anorm)
+        self._lp_n = 1.0
+        self._since_init = 0.0
+        self._shock_lp: tuple[float, ...] | None = None
+        self._shock_dv = (0.0, 0.0, 0.0)
+        self._in_shock = False
+        self._clear_interval()
+        self.at_rest = False
+        self.gating_active = False
+
+    @property
+    def quaternion(self) -> tuple[float, float, float, float]:
+        """Orientation (w, x, y, z), sensor → world (ENU, or NED if selected)."""
+        if self.params.world_frame == "ned":
+            w, x, y, z = self._out
+            # r ⊗ q with r = (0, √½, √½, 0)
+            s = _SQRT_HALF
+            return (s * (-x - y), s * (w + z), s * (w - z), s * (y - x))
+        return self._out
+
+    @property
+    def gyro_bias(self) -> tuple[float, float, float]:
+        """Estimated gyro bias (rad/s, sensor frame), subtracted from the measured rate."""
+        return self._bias
+
+    def covariance(self) -> NDArray[np.float64]:
+        """3×3 covariance (rad²) of the orientation error in the world frame, now."""
+        cov = self._filter.attitude_covariance(self._acc)
+        if self.params.world_frame == "ned":
+            return _ENU_TO_NED @ cov @ _ENU_TO_NED.T
+        return cov
+
+    # ----------------------------------------------------------------------------- update
+    def update(self, stamp: float, gx: float, gy: float, gz: float,
+               ax: float, ay: float, az: float) -> Outcome:
+        """Feed one sample: stamp (s), body rate (rad/s), specific force (m/s²)."""
+        counts = self.counts
+        check = stamp + gx + gy + gz + ax + ay + az
+        if check - check != 0.0 and not all(
+                math.isfinite(v) for v in (stamp, gx, gy, gz, ax, ay, az)):
+            counts["non_finite"] += 1
+            return Outcome.NON_FINITE
+        if stamp == 0.0:
+            counts["zero_stamp"] += 1
+            return Outcome.ZERO_STAMP
+        a2 = ax * ax + ay * ay + az * az
+        if a2 < self._min_a2:
+            counts["accel_zero"] += 1
+            return Outcome.ACCEL_ZERO
+        if a2 > self._max_a2:
+            counts["accel_range"] += 1
+            return Outcome.ACCEL_RANGE
+        w2 = gx * gx + gy * gy + gz * gz
+        if w2 > self._max_w2:
+            counts["rate_range"] += 1
+            return Outcome.RATE_RANGE
+        if not self.initialised:
+            self._initialise(stamp, ax, ay, az, keep_bias=False)
+            counts["initialised"] += 1
+            return _INITIALISED
+        dt = stamp - self._stamp
+        if dt <= 0.0:
+            if dt < -self._jump:
+                self.reset()
+                self._initialise(stamp, ax, ay, az, keep_bias=False)
+                counts["reset"] += 1
+                return _RESET
+            counts["stale_stamp"] += 1
+            return Outcome.STALE_STAMP
+        if dt > self._max_dt:
+            self._initialise(stamp, ax, ay, az, keep_bias=True)
+            counts["gap"] += 1
+            return _GAP
+        self._stamp = stamp
+
+        # ---- gyro propagation (inlined scalar quaternion maths, see module docstring)
+        bx, by, bz = self._bias
+        wx = gx - bx
+        wy = gy - by
+        wz = gz - bz
+        qw, qx, qy, qz = self._q
+        n2 = wx * wx + wy * wy + wz * wz
+        n = math.sqrt(n2)
+        if self._exponential:
+            if n2 > 1e-24:
+                h = 0.5 * n * dt
+                c = math.cos(h)
+                s = math.sin(h) / n
+            else:
+                c = 1.0
+                s = 0.5 * dt
+        else:
+            c = 1.0
+            s = 0.5 * dt
+        ex = s * wx
+        ey = s * wy
+        ez = s * wz
+        rw = qw * c - qx * ex - qy * ey - qz * ez
+        rx = qw * ex + qx * c + qy * ez - qz * ey
+        ry = qw * ey - qx * ez + qy * c + qz * ex
+        rz = qw * ez + qx * ey - qy * ex + qz * c
+        inv = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+        qw = rw * inv
+        qx = rx * inv
+        qy = ry * inv
+        qz = rz * inv
+        self._q = (qw, qx, qy, qz)
+        # ---- output predicted by the gyro latency: q ⊗ exp(½ ω τ_lat) (state untouched)
+        if self._latency > 0.0:
+            if n2 > 1e-24:
+                h = 0.5 * n * self._latency
+                c = math.cos(h)
+                s = math.sin(h) / n
+            else:
+                c = 1.0
+                s = 0.5 * self._latency
+            ex = s * wx
+            ey = s * wy
+            ez = s * wz
+            self._lat = (c, ex, ey, ez)
+            self._out = (qw * c - qx * ex - qy * ey - qz * ez, qw * ex + qx * c + qy * ez - qz * ey,
+                         qw * ey - qx * ez + qy * c + qz * ex, qw * ez + qx * ey - qy * ex + qz * c)
+        else:
+            self._out = self._q
+
+        # ---- covariance-transition accumulators: T and Σ q_i q_j Δt (M = Σ R(q) Δt)
+        T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = self._acc
+        dx = qx * dt
+        dy = qy * dt
+        dz = qz * dt
+        T += dt
+        sxx += qx * dx
+        syy += qy * dy
+        szz += qz * dz
+        sxy += qx * dy
+        sxz += qx * dz
+        syz += qy * dz
+        swx += qw * dx
+        swy += qw * dy
+        swz += qw * dz
+        self._acc = (T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz)
+        self._since_init += dt
+        if not self._ekf:
+            if T >= self._corr_interval:
+                self._filter.propagate(self._acc)
+                self._acc = (0.0,) * 10
+            counts["used"] += 1
+            return _USED
+
+        # ---- accelerometer into the world frame: a_w = a + w t + u × t, t = 2 u × a
+        tx = 2.0 * (qy * az - qz * ay)
+        ty = 2.0 * (qz * ax - qx * az)
+        tz = 2.0 * (qx * ay - qy * ax)
+        awx = ax + qw * tx + qy * tz - qz * ty
+        awy = ay + qw * ty + qz * tx - qx * tz
+        awz = az + qw * tz + qx * ty - qy * tx
+        # ---- motion statistics of the interval (rest detection, gating)
+        m_n, m_gx, m_gy, m_gz, m_g2, m_ax, m_ay, m_az, m_a2, m_d2 = self._mot
+        dev = math.sqrt(a2) - self._g
+        self._mot = (m_n + 1, m_gx + gx, m_gy + gy, m_gz + gz, m_g2 + w2,
+                     m_ax + ax, m_ay + ay, m_az + az, m_a2 + a2, m_d2 + dev * dev)
+
+        # ---- two-stage low-pass in the world frame (running mean right after init)
+        l1x, l1y, l1z, l2x, l2y, l2z = self._lp
+        ex = awx - l2x  # deviation from the filtered gravity (used by the shock filter)
+        ey = awy - l2y
+        ez = awz - l2z
+        k = dt * self._inv_tau_stage
+        averaging = False
+        if self._since_init < self._init_time:
+            n = self._lp_n + 1.0
+            self._lp_n = n
+            if 1.0 / n > k:
+                k = 1.0 / n
+                averaging = True
+        if k > 1.0:
+            k = 1.0
+        l1x += k * (awx - l1x)
+        l1y += k * (awy - l1y)
+        l1z += k * (awz - l1z)
+        if averaging:
+            l2x, l2y, l2z = l1x, l1y, l1z
+        else:
+            l2x += k * (l1x - l2x)
+            l2y += k * (l1y - l2y)
+            l2z += k * (l1z - l2z)
+        self._lp = (l1x, l1y, l1z, l2x, l2y, l2z)
+
+        # ---- shock rejection: samples with ||a| − g| > shock_threshold also drive a copy of
+        # the low-pass (the "shock response"); when the episode ends with a large velocity
+        # change (sustained acceleration, not motion that averages out) that response is
+        # subtracted from the measurement until it has decayed, otherwise it is dropped.
+        if dev > self._shock or dev < -self._shock:
+            if not self._in_shock:
+                self._in_shock = True
+                self._shock_dv = (0.0, 0.0, 0.0)
+            vx, vy, vz = self._shock_dv
+            self._shock_dv = (vx + ex * dt, vy + ey * dt, vz + ez * dt)
+            self._shock_lp = _low_pass2(self._shock_lp, k, averaging, ex, ey, ez)
+        elif self._shock_lp is not None:
+            if self._in_shock:
+                self._in_shock = False
+                vx, vy, vz = self._shock_dv
+                if vx * vx + vy * vy + vz * vz < self._shock_v2:
+                    self._shock_lp = None
+            if self._shock_lp is not None:
+                d = self._shock_lp = _low_pass2(self._shock_lp, k, averaging, 0.0, 0.0, 0.0)
+                if (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[3] * d[3] + d[4] * d[4]
+                        + d[5] * d[5]) < 1e-8:
+                    self._shock_lp = None
+
+        if T >= self._corr_interval:
+            self._correct()
+        counts["used"] += 1
+        return _USED
+
+    def _correct(self) -> None:
+        """Kalman predict + gravity (+ rest) update over the finished interval; apply it."""
+        f = self._filter
+        l1x, l1y, l1z, l2x, l2y, l2z = self._lp
+        gravity = (l2x, l2y, l2z)
+        d = self._shock_lp
+        if d is not None and not self._in_shock:  # rejected episode: without its samples
+            gravity = (l2x - d[3], l2y - d[4], l2z - d[5])
+        dtheta, dbias = f.correct(self._acc, self._mot, gravity, self._bias)
+        self.at_rest = f.at_rest
+        self.gating_active = f.gating_active
+        self._clear_interval()
+        if dtheta is None:
+            return
+        # q ← exp(½δθ) ⊗ q, and rotate the low-pass states by the same rotation
+        ex, ey, ez = dtheta
+        n2 = ex * ex + ey * ey + ez * ez
+        n = math.sqrt(n2)
+        if n > 1e-12:
+            s = math.sin(0.5 * n) / n
+            cw = math.cos(0.5 * n)
+        else:
+            s, cw = 0.5, 1.0
+        cx, cy, cz = s * ex, s * ey, s * ez
+        qw, qx, qy, qz = self._q
+        rw = cw * qw - cx * qx - cy * qy - cz * qz
+        rx = cw * qx + cx * qw + cy * qz - cz * qy
+        ry = cw * qy - cx * qz + cy * qw + cz * qx
+        rz = cw * qz + cx * qy - cy * qx + cz * qw
+        inv = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+        self._q = qw, qx, qy, qz = (rw * inv, rx * inv, ry * inv, rz * inv)
+        c, ex, ey, ez = self._lat
+        self._out = (qw * c - qx * ex - qy * ey - qz * ez, qw * ex + qx * c + qy * ez - qz * ey,
+                     qw * ey - qx * ez + qy * c + qz * ex, qw * ez + qx * ey - qy * ex + qz * c)
+        self._lp = (*_rotate(cw, cx, cy, cz, l1x, l1y, l1z),
+                    *_rotate(cw, cx, cy, cz, l2x, l2y, l2z))
+        if d is not None:
+            self._shock_lp = (*_rotate(cw, cx, cy, cz, d[0], d[1], d[2]),
+                              *_rotate(cw, cx, cy, cz, d[3], d[4], d[5]))
+        self._bias = dbias
+
+
+def _low_pass2(state: tuple[float, ...] | None, k: float, averaging: bool,
+               x: float, y: float, z: float) -> tuple[float, ...]:
+    """One step of the two-stage low-pass (stage 2 copies stage 1 while averaging)."""
+    a, b, c, d, e, f = state if state is not None else (0.0,) * 6
+    a += k * (x - a)
+    b += k * (y - b)
+    c += k * (z - c)
+    if averaging:
+        return (a, b, c, a, b, c)
+    return (a, b, c, d + k * (a - d), e + k * (b - e), f + k * (c - f))
+
+
+def _rotate(w: float, x: float, y: float, z: float,
+            vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+    """``q v q*`` for a unit quaternion, scalar maths."""
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz,
+            vz + w * tz + x * ty - y * tx)
+
+
+@dataclass
+class BatchResult:
+    """Output of :func:`estimate_batch` (one row per input sample)."""
+
+    quaternions: NDArray[np.float64]  # (N, 4) w, x, y, z; NaN before the first accepted sample
+    covariances: NDArray[np.float64]  # (N, 3, 3) rad², world frame
+    outcomes: list[Outcome]
+    gyro_biases: NDArray[np.float64]  # (N, 3) rad/s
+
+
+def estimate_batch(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
+                   params: EstimatorParameters | None = None) -> BatchResult:
+    """Run :class:`AttitudeEstimator` over a recording, sample by sample (same code path).
+
+    ``stamps`` (N,) s, ``gyro`` (N, 3) rad/s, ``accel`` (N, 3) m/s². Rejected samples repeat the
+    previous estimate (NaN before the first accepted one).
+    """
+    t = np.asarray(stamps, dtype=float).reshape(-1)
+    g = np.asarray(gyro, dtype=float).reshape(-1, 3)
+    a = np.asarray(accel, dtype=float).reshape(-1, 3)
+    if not len(t) == len(g) == len(a):
+        raise ValueError(f"length mismatch: stamps {len(t)}, gyro {len(g)}, accel {len(a)}")
+    est = AttitudeEstimator(params)
+    n = len(t)
+    quats: list[tuple[float, float, float, float]] = []
+    biases: list[tuple[float, float, float]] = []
+    snaps: list[tuple] = []
+    outcomes: list[Outcome] = []
+    nan4 = (math.nan,) * 4
+    nan3 = (math.nan,) * 3
+    update = est.update
+    filt = est._filter
+    for ti, (gx, gy, gz), (ax, ay, az) in zip(t.tolist(), g.tolist(), a.tolist(), strict=True):
+        outcomes.append(update(ti, gx, gy, gz, ax, ay, az))
+        if est.initialised:
+            quats.append(est._out)
+            biases.append(est._bias)
+            snaps.append((filt.P, est._acc))
+        else:
+            quats.append(nan4)
+            biases.append(nan3)
+            snaps.append(None)
+    q = np.array(quats, dtype=float).reshape(n, 4)
+    cov = filt.attitude_covariances(snaps)
+    if est.params.world_frame == "ned":
+        s = _SQRT_HALF
+        w, x, y, z = q.T
+        q = np.stack([s * (-x - y), s * (w + z), s * (w - z), s * (y - x)], axis=-1)
+        cov = _ENU_TO_NED @ cov @ _ENU_TO_NED.T
+    return BatchResult(q, cov, outcomes, np.array(biases, dtype=float).reshape(n, 3))

@@ -1,0 +1,503 @@
+"""The ROS 2 node: ``sensor_msgs/Imu`` in, attitude out. A thin wrapper of the core.
+
+Topics (relative, remappable):
+
+* in ``imu/data_raw`` (``sensor_msgs/Imu``): sensor-data QoS (best effort, keep last
+  ``qos_depth``), taken as raw CDR bytes and decoded by :mod:`.ros_codec`;
+* out ``attitude`` (``geometry_msgs/QuaternionStamped``, reliable): the filter's orientation
+  sensor → world, ``header.stamp`` = the input's stamp, ``frame_id`` = the input's unless the
+  ``frame_id`` parameter is set;
+* out ``imu/data`` (``sensor_msgs/Imu``, only with ``publish_imu``): the input message with
+  ``orientation`` and ``orientation_covariance`` (world-frame error covariance, rad²) filled in;
+* out ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, every ``diagnostics_period``):
+  see :mod:`.diagnostics`.
+
+Time: ``dt`` comes from header stamps only (:func:`.ros_convention.stamp_to_seconds`); the
+core's :class:`~.estimator.Outcome` handles stale, backward, zero and gapped stamps. Bad input
+(non-finite values, zero or > ``max_accel`` acceleration, > ``max_rate`` rates,
+``angular_velocity_covariance[0] == -1`` i.e. no gyro, undecodable bytes) is dropped, counted
+and warned about (at most once per reason every 5 s). Nothing but a finite unit quaternion is
+ever published.
+
+Two ways to run it, with identical outputs (tested): add the node to any rclpy executor (the
+subscription callback processes one message per call), or use :class:`FastLoop` as
+:func:`main` does: it waits on the IMU subscription alone, drains every queued message per
+wake-up and services the executor (timers, parameter services) every ``executor_period``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import QuaternionStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerGuardCondition
+from sensor_msgs.msg import Imu
+
+from attitude_estimator import quaternion as quat
+from attitude_estimator.diagnostics import (
+    REJECTION_REASONS,
+    DiagnosticsSnapshot,
+    diagnostics_array,
+    std_dev_deg,
+)
+from attitude_estimator.estimator import AttitudeEstimator, Outcome
+from attitude_estimator.node_parameters import (
+    estimator_field_names,
+    parameter_declarations,
+    validate_node_value,
+)
+from attitude_estimator.parameters import EstimatorParameters
+from attitude_estimator.ros_codec import (
+    CodecError,
+    decode_imu,
+    decode_imu_fast,
+    decode_imu_sample,
+    encode_imu,
+    encode_quaternion_stamped,
+    frame_id_of,
+    quaternion_stamped_from_header,
+    with_orientation,
+)
+from attitude_estimator.ros_convention import quaternion_to_ros, stamp_to_seconds
+
+NODE_NAME = "attitude_estimator"
+WARN_INTERVAL = 5.0
+"""s, at most one warning per rejection reason in this interval."""
+UNIT_TOLERANCE = 1e-6
+"""|‖q‖² − 1| above this (or any non-finite component) → the estimate is not published."""
+
+_NODE_COUNTS = ("received", "published", "invalid_output", "no_gyro", "malformed")
+
+
+class AttitudeEstimatorNode(Node):
+    """rclpy node around :class:`~.estimator.AttitudeEstimator` (module docstring has topics).
+
+    ``kwargs`` go to :class:`rclpy.node.Node` (e.g. ``parameter_overrides``, ``namespace``).
+    Raises ``ValueError`` if the initial parameters are invalid.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        try:
+            self._setup()
+        except Exception:
+            self.destroy_node()
+            raise
+
+    def _setup(self) -> None:
+        for name, default, descriptor in parameter_declarations():
+            self.declare_parameter(name, default, descriptor)
+        self._estimator_fields = frozenset(estimator_field_names())
+        p = EstimatorParameters(**{n: self._value(n) for n in self._estimator_fields})
+        self.estimator_parameters = p
+        self.estimator = AttitudeEstimator(p)
+        self._node_counts = dict.fromkeys(_NODE_COUNTS, 0)
+        self._frame_override = self._value("frame_id")
+        self._decimation = self._value("publish_decimation")
+        self._since_publish = self._decimation - 1  # publish the very first estimate
+        self._stale_timeout = self._value("stale_input_timeout")
+        self._last_stamp: float | None = None
+        self._last_arrival: float | None = None
+        self._last_buf = b""  # last decodable input (frame_id for diagnostics)
+        self._warned_at: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+        qos = QoSProfile(
+            history=qos_profile_sensor_data.history,
+            depth=self._value("qos_depth"),
+            reliability=(ReliabilityPolicy.RELIABLE if self._value("qos_reliability") ==
+                         "reliable" else ReliabilityPolicy.BEST_EFFORT),
+            durability=qos_profile_sensor_data.durability,
+        )
+        self._output_qos = QoSProfile(depth=self._value("attitude_qos_depth"),
+                                      reliability=ReliabilityPolicy.RELIABLE)
+        self.subscription = self.create_subscription(
+            Imu, "imu/data_raw", self.process_imu_bytes, qos, raw=True)
+        self.attitude_publisher = self.create_publisher(
+            QuaternionStamped, "attitude", self._output_qos)
+        self.imu_publisher = None
+        if self._value("publish_imu"):
+            self.imu_publisher = self.create_publisher(Imu, "imu/data", self._output_qos)
+        self._diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_received = 0
+        self._diag_rejected = 0
+        self._diag_time = time.monotonic()
+        self.create_timer(self._value("diagnostics_period"), self.publish_diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(
+            f"estimating attitude from {self.subscription.topic_name} "
+            f"({self._value('qos_reliability')}, depth {qos.depth}) to "
+            f"{self.attitude_publisher.topic_name}, EKF {'on' if p.use_ekf else 'off'}, "
+            f"world {p.world_frame.upper()}")
+
+    # ------------------------------------------------------------------ per message
+    def process_imu_bytes(self, buf: bytes) -> None:
+        """Handle one serialized ``sensor_msgs/Imu``: decode, filter, publish (the hot path)."""
+        counts = self._node_counts
+        counts["received"] += 1
+        self._last_arrival = time.monotonic()
+        try:
+            sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az, header_end = decode_imu_fast(buf)
+        except CodecError:  # big endian or malformed: the general decoder decides
+            try:
+                s = decode_imu_sample(buf)
+            except CodecError as error:
+                self._reject("malformed", f"undecodable Imu message dropped: {error}")
+                return
+            sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az = s[:2] + s[3:10]
+            header_end = 0  # header bytes not reusable
+        self._last_buf = buf
+        if gyro_cov0 == -1.0:
+            self._reject("no_gyro", "Imu without angular velocity (covariance[0] == -1) "
+                         "dropped: this estimator needs a gyro")
+            return
+        stamp = stamp_to_seconds(sec, nanosec)
+        est = self.estimator
+        outcome = est.update(stamp, gx, gy, gz, ax, ay, az)
+        if not outcome.accepted:
+            self._reject(outcome.value, f"Imu sample rejected ({outcome.value}) at stamp "
+                         f"{stamp:.6f} s")
+            return
+        if outcome is not Outcome.USED:
+            self._log_reinitialisation(outcome, stamp)
+        self._last_stamp = stamp
+        self._since_publish += 1
+        if self._since_publish < self._decimation:
+            return
+        self._since_publish = 0
+        x, y, z, w = quaternion_to_ros(est.quaternion)
+        if not abs(w * w + x * x + y * y + z * z - 1.0) <= UNIT_TOLERANCE:  # NaN fails too
+            counts["invalid_output"] += 1
+            self._warn("invalid_output", f"estimate (x, y, z, w) = {(x, y, z, w)} is not a "
+                       "finite unit quaternion: not published")
+            return
+        override = self._frame_override
+        if header_end and not override:  # copy the input's header bytes
+            out = quaternion_stamped_from_header(buf, header_end, x, y, z, w)
+        else:
+            frame_id = override or frame_id_of(buf)
+            out = encode_quaternion_stamped(sec, nanosec, frame_id, x, y, z, w)
+        self.attitude_publisher.publish(out)
+        counts["published"] += 1
+        if self.imu_publisher is not None:
+            self._publish_imu(buf, (x, y, z, w))
+
+    def _publish_imu(self, buf: bytes, xyzw: tuple[float, float, float, float]) -> None:
+        cov = self.estimator.covariance()
+        covariance = tuple(float(v) for v in cov.reshape(9))
+        if not all(math.isfinite(v) for v in covariance):
+            covariance = (-1.0,) + (0.0,) * 8  # REP-145: -1 = orientation unknown
+        msg = decode_imu(buf)
+        frame_id = self._frame_override or msg.frame_id
+        if buf[1] == 1 and frame_id == msg.frame_id:
+            out = with_orientation(buf, decode_imu_sample(buf).data_offset, xyzw, covariance)
+        else:
+            out = encode_imu(msg._replace(frame_id=frame_id, orientation=xyzw,
+                                          orientation_covariance=covariance))
+        self.imu_publisher.publish(out)
+
+    def _reject(self, reason: str, text: str) -> None:
+        if reason in self._node_counts:
+            self._node_counts[reason] += 1
+        self._warn(reason, text)
+
+    def _warn(self, key: str, text: str) -> None:
+        """Log ``text`` at most once per ``key`` every :data:`WARN_INTERVAL` s (cheap when not)."""
+        now = time.monotonic()
+        last = self._warned_at.get(key)
+        if last is not None and now - last < WARN_INTERVAL:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._warned_at[key] = now
+        more = self._suppressed.pop(key, 0)
+        suffix = f" ({more} more since the last warning)" if more else ""
+        self.get_logger().warn(text + suffix)
+
+    def _log_reinitialisation(self, outcome: Outcome, stamp: float) -> None:
+        last = self._last_stamp
+        if outcome is Outcome.RESET:
+            text = (f"time jumped back {last - stamp:.3f} s (stamp {stamp:.6f} s): "
+                    "filter reset and re-initialised from the accelerometer"
+                    if last is not None else f"filter reset at stamp {stamp:.6f} s")
+        elif outcome is Outcome.GAP:
+            gap = stamp - last if last is not None else float("nan")
+            text = (f"gap of {gap:.3f} s in IMU stamps (> max_dt): filter re-initialised "
+                    f"from the accelerometer at stamp {stamp:.6f} s")
+        else:
+            text = f"filter initialised from the accelerometer at stamp {stamp:.6f} s"
+        key = "reinit:" + outcome.value
+        now = time.monotonic()
+        if now - self._warned_at.get(key, -math.inf) >= 1.0:
+            self._warned_at[key] = now
+            self.get_logger().info(text)
+
+    # ------------------------------------------------------------------ state for others
+    @property
+    def counts(self) -> dict[str, int]:
+        """Outcome counts of the estimator plus the node's own (received, published, ...)."""
+        merged = {reason: 0 for reason in REJECTION_REASONS}
+        merged.update({o.value: 0 for o in Outcome})
+        merged.update(self.estimator.counts)
+        merged.update(self._node_counts)
+        merged["rejected"] = sum(merged[r] for r in REJECTION_REASONS)
+        return merged
+
+    def _last_frame_id(self) -> str:
+        try:
+            return frame_id_of(self._last_buf)
+        except CodecError:
+            return ""
+
+    def diagnostics_snapshot(self) -> DiagnosticsSnapshot:
+        """Current values for /diagnostics; resets the per-period rate counters."""
+        counts = self.counts
+        now = time.monotonic()
+        elapsed = max(now - self._diag_time, 1e-9)
+        received = counts["received"] - self._diag_received
+        rejected = counts["rejected"] - self._diag_rejected
+        self._diag_received, self._diag_rejected = counts["received"], counts["rejected"]
+        self._diag_time = now
+        est = self.estimator
+        cov = est.covariance()
+        w, x, y, z = est.quaternion
+        roll, pitch, yaw = quat.to_euler((w, x, y, z))
+        since = None if self._last_arrival is None else now - self._last_arrival
+        return DiagnosticsSnapshot(
+            frame_id=self._frame_override or self._last_frame_id(),
+            counts=counts, input_rate_hz=received / elapsed, received_in_period=received,
+            rejected_in_period=rejected, seconds_since_input=since,
+            stale_input_timeout=self._stale_timeout, initialised=bool(est.initialised),
+            use_ekf=bool(self._value("use_ekf")), gating_active=bool(est.gating_active),
+            at_rest=bool(est.at_rest), gyro_bias=tuple(float(b) for b in est.gyro_bias),
+            std_dev_deg=std_dev_deg((float(cov[0, 0]), float(cov[1, 1]), float(cov[2, 2]))),
+            roll_pitch_yaw_deg=(math.degrees(roll), math.degrees(pitch), math.degrees(yaw)),
+        )
+
+    def publish_diagnostics(self) -> None:
+        """Publish the /diagnostics array (timer callback)."""
+        snapshot = self.diagnostics_snapshot()
+        self._diagnostics_publisher.publish(
+            diagnostics_array(snapshot, self.get_clock().now().to_msg()))
+
+    # ------------------------------------------------------------------ parameters
+    def _value(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _on_set_parameters(self, parameters: Sequence[Parameter]) -> SetParametersResult:
+        """Validate a parameter change as a whole and apply it; refuse it otherwise.
+
+        Estimator fields: a new :class:`EstimatorParameters` is built with ``replace`` (its
+        validation is the authority) and applied to the running estimator.
+        """
+        core_changes: dict[str, Any] = {}
+        node_changes: dict[str, Any] = {}
+        for param in parameters:
+            if param.name in self._estimator_fields:
+                core_changes[param.name] = param.value
+            else:
+                reason = validate_node_value(param.name, param.value)
+                if reason:
+                    return SetParametersResult(successful=False, reason=reason)
+                node_changes[param.name] = param.value
+        if core_changes:
+            try:
+                new = self.estimator_parameters.replace(**core_changes)
+            except (ValueError, TypeError) as error:
+                return SetParametersResult(successful=False, reason=str(error))
+            self._apply_estimator_parameters(new)
+        for name, value in node_changes.items():
+            self._apply_node_parameter(name, value)
+        return SetParametersResult(successful=True)
+
+    def _apply_estimator_parameters(self, new: EstimatorParameters) -> None:
+        """Hand ``new`` to the running estimator (``set_parameters`` keeps the state where the
+        core can); without that method, start a fresh estimator (counts carried over)."""
+        old = self.estimator_parameters
+        changed = [f for f in self._estimator_fields if getattr(old, f) != getattr(new, f)]
+        self.estimator_parameters = new
+        setter = getattr(self.estimator, "set_parameters", None)
+        if setter is not None:
+            kept = setter(new) is not False
+        else:
+            counts = self.estimator.counts
+            self.estimator = AttitudeEstimator(new)
+            self.estimator.counts = counts
+            self._last_stamp = None
+            kept = False
+        self.get_logger().info(
+            f"estimator parameters changed ({', '.join(sorted(changed)) or 'none'}); "
+            + ("state kept" if kept else "state reset, re-initialising from the next sample"))
+
+    def _apply_node_parameter(self, name: str, value: Any) -> None:
+        if name == "frame_id":
+            self._frame_override = value
+        elif name == "publish_decimation":
+            self._decimation = value
+            self._since_publish = value - 1
+        elif name == "stale_input_timeout":
+            self._stale_timeout = value
+        elif name == "publish_imu":
+            if value and self.imu_publisher is None:
+                self.imu_publisher = self.create_publisher(Imu, "imu/data", self._output_qos)
+            elif not value and self.imu_publisher is not None:
+                publisher, self.imu_publisher = self.imu_publisher, None
+                self.destroy_publisher(publisher)
+
+
+class FastLoop:
+    """A cheaper main loop than ``rclpy.spin`` for one :class:`AttitudeEstimatorNode`.
+
+    The loop blocks on a small wait set, reused across wake-ups, holding only the IMU
+    subscription and a SIGINT/SIGTERM guard condition. After each wake-up every queued IMU
+    message is taken (``take_message`` until empty) and handed to
+    :meth:`AttitudeEstimatorNode.process_imu_bytes` — the function the subscription callback
+    calls, so outputs are identical to the plain path.
+
+    Everything else (diagnostics timer, parameter services, clients, QoS events) is polled
+    every ``period`` seconds with a zero-timeout wait on a second wait set; only when one of
+    them is ready does ``executor.spin_once(timeout_sec=0)`` run (the full executor costs
+    ~0.5 ms per call, the poll ~10 µs). The executor may then also take an IMU message through
+    the normal callback: same function, same order. Trade-off (``executor_period``): timers
+    and parameter requests are served up to ``period`` late; a smaller period costs more idle
+    CPU. IMU messages are always processed as soon as they arrive.
+    """
+
+    def __init__(self, node: AttitudeEstimatorNode, executor: Executor,
+                 period: float | None = None) -> None:
+        self._node = node
+        self._executor = executor
+        self._context = node.context
+        if period is None:
+            period = node.get_parameter("executor_period").value
+        self._period_ns = int(period * 1e9)
+        self._signal_guard = SignalHandlerGuardCondition(self._context)
+        self._wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self._context.handle)
+        self._next_poll_ns = 0
+        self._poll_set = None
+        self._refresh_entities()
+
+    def _refresh_entities(self) -> None:
+        """(Re)collect the node's other entities; a new poll wait set if their number changed."""
+        node = self._node
+        self._timers = [t.handle for t in node.timers]
+        self._services = [s.handle for s in node.services]
+        self._clients = [c.handle for c in node.clients]
+        self._guards = [g.handle for g in node.guards]
+        self._waitables = list(node.waitables)
+        events = sum(w.get_num_entities().num_events for w in self._waitables)
+        sizes = (0, len(self._guards), len(self._timers), len(self._clients),
+                 len(self._services), events)
+        if self._poll_set is None or sizes != self._sizes:
+            self._sizes = sizes
+            self._poll_set = _rclpy.WaitSet(*sizes, self._context.handle)
+
+    def _executor_work_ready(self) -> bool:
+        """Zero-timeout wait on timers, services, clients, guards and waitables."""
+        ws = self._poll_set
+        ws.clear_entities()
+        for handle in self._guards:
+            ws.add_guard_condition(handle)
+        for handle in self._timers:
+            ws.add_timer(handle)
+        for handle in self._services:
+            ws.add_service(handle)
+        for handle in self._clients:
+            ws.add_client(handle)
+        for waitable in self._waitables:
+            waitable.add_to_wait_set(ws)
+        ws.wait(0)
+        return bool(ws.get_ready_entities("timer") or ws.get_ready_entities("service")
+                    or ws.get_ready_entities("client")
+                    or ws.get_ready_entities("guard_condition")
+                    or any(w.is_ready(ws) for w in self._waitables))
+
+    def spin_once(self, timeout_sec: float) -> int:
+        """Wait ≤ ``timeout_sec`` for IMU messages, process every queued one, poll the rest
+        when due. Returns the number of IMU messages taken directly."""
+        sub = self._node.subscription
+        ws = self._wait_set
+        taken = 0
+        sub_handle = sub.handle
+        guard_handle = self._signal_guard.handle
+        with sub_handle, guard_handle:
+            ws.clear_entities()
+            ws.add_subscription(sub_handle)
+            ws.add_guard_condition(guard_handle)
+            ws.wait(int(timeout_sec * 1e9))
+            take = sub_handle.take_message
+            msg_type = sub.msg_type
+            process = self._node.process_imu_bytes
+            while (message := take(msg_type, True)) is not None:
+                process(message[0])
+                taken += 1
+        if not self._context.ok():  # SIGINT/SIGTERM: rclpy shut the context down
+            return taken
+        now = time.monotonic_ns()
+        if now >= self._next_poll_ns:
+            self._next_poll_ns = now + self._period_ns
+            for _ in range(16):  # bounded: a steady IMU stream must not starve
+                if not self._executor_work_ready():
+                    break
+                self._executor.spin_once(timeout_sec=0)
+                self._refresh_entities()
+        return taken
+
+    def spin(self) -> None:
+        """Run until the context shuts down (SIGINT/SIGTERM via rclpy's signal handlers)."""
+        while self._context.ok():
+            wait_ns = max(self._next_poll_ns - time.monotonic_ns(), 0)
+            self.spin_once(wait_ns * 1e-9)
+
+    def destroy(self) -> None:
+        """Release the wait sets and the signal guard condition (before the node/context)."""
+        self._wait_set = self._poll_set = None
+        self._timers, self._services, self._clients, self._guards = [], [], [], []
+        self._waitables = []
+        self._signal_guard.destroy()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console script ``attitude_estimator``: run the node with :class:`FastLoop`.
+
+    Exits 0 on SIGINT/SIGTERM (rclpy's handlers shut the context down), 1 on invalid
+    parameters.
+    """
+    rclpy.init(args=args)
+    node = None
+    loop = None
+    status = 0
+    try:
+        node = AttitudeEstimatorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        loop = FastLoop(node, executor)
+        loop.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:  # invalid parameters (the message names the field)
+        print(f"attitude_estimator: {error}", file=sys.stderr)
+        status = 1
+    finally:
+        if loop is not None:
+            loop.destroy()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if status:
+        sys.exit(status)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,162 @@
+"""Figures of an evaluation, written as PNG with matplotlib's Agg backend (no display needed).
+
+* :func:`plot_trial_errors`: one trial's inclination error over time (degrees, log scale, so a
+  0.3° and a 30° filter are both readable; drawn as a 0.5 s moving RMS so several estimators
+  stay distinguishable), one line per estimator with its RMSE in the legend, motion phases
+  (the scored ``movement`` samples) shaded.
+* :func:`plot_summary`: RMSE per trial and the mean over trials, one bar per estimator.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+ERROR_FLOOR_DEG = 1e-2  # errors below this are drawn at this value on the log axis
+COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _readable_log_axis(axis: object) -> None:
+    """Ticks at 1, 2, 5 × 10^k labelled as plain numbers (0.05, 0.1, 2, ...)."""
+    from matplotlib import ticker
+
+    axis.set_major_locator(ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(ticker.FuncFormatter(lambda value, _: f"{value:g}"))
+    axis.set_minor_formatter(ticker.NullFormatter())
+
+
+def motion_phases(movement: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges ``[start, stop)`` of the runs of True in a bool array."""
+    padded = np.concatenate([[False], np.asarray(movement, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def moving_rms(values: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving RMS over ``window`` samples, ignoring NaN; NaN where fewer than half the
+    window's samples are finite. Vectorised with cumulative sums."""
+    values = np.asarray(values, dtype=np.float64)
+    window = max(int(window), 1)
+    finite = np.isfinite(values)
+    sums = np.concatenate([[0.0], np.cumsum(np.where(finite, values, 0.0) ** 2)])
+    counts = np.concatenate([[0], np.cumsum(finite)])
+    start = np.arange(len(values)) - window // 2  # window [start, start + window), cut at ends
+    lo = np.clip(start, 0, len(values))
+    hi = np.clip(start + window, 0, len(values))
+    n = counts[hi] - counts[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.sqrt((sums[hi] - sums[lo]) / n)
+    return np.where(n >= max(window // 2, 1), out, np.nan)
+
+
+def plot_trial_errors(
+    path: str | Path,
+    title: str,
+    times: np.ndarray,
+    errors_deg: dict[str, np.ndarray],
+    rmse_deg: dict[str, float],
+    movement: np.ndarray | None = None,
+    reference_label: str = "reference",
+    smoothing_s: float = 0.5,
+) -> Path:
+    """Write the error-over-time figure of one trial.
+
+    Args:
+        path: PNG file to write.
+        title: figure title (the trial name).
+        times: (N,) time since the start, s.
+        errors_deg: estimator label → (N,) inclination error, degrees (NaN = no reference).
+        rmse_deg: estimator label → RMSE over the scored samples, degrees (for the legend).
+        movement: (N,) bool motion phases to shade, or ``None``.
+        reference_label: what the error is measured against (axis label).
+        smoothing_s: the lines show the moving RMS over this window (s) so that traces of
+            several estimators stay distinguishable; 0 draws the raw per-sample error.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(12, 4.5), layout="constrained")
+    if movement is not None:
+        for k, (start, stop) in enumerate(motion_phases(movement)):
+            ax.axvspan(
+                times[start], times[stop - 1], color="0.88", zorder=0,
+                label="motion phase (scored)" if k == 0 else None,
+            )
+    steps = np.diff(times)
+    period = float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
+    window = round(smoothing_s / period) if smoothing_s > 0 else 1
+    for k, (label, error) in enumerate(errors_deg.items()):
+        ax.plot(
+            times, np.maximum(moving_rms(error, window), ERROR_FLOOR_DEG),
+            color=COLORS[k % len(COLORS)],
+            linewidth=1.4 if k == 0 else 0.8, alpha=1.0 if k == 0 else 0.8, zorder=3 - k * 0.1,
+            label=f"{label}: RMSE {rmse_deg.get(label, float('nan')):.2f}°",
+        )
+    ax.set_yscale("log")
+    _readable_log_axis(ax.yaxis)
+    ax.set_xlim(times[0], times[-1])
+    ax.set_xlabel("time (s)")
+    smoothing = f", {smoothing_s:g} s moving RMS" if window > 1 else ""
+    ax.set_ylabel(f"inclination error vs {reference_label}\n(°{smoothing}, log scale)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=9, framealpha=0.9)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_summary(path: str | Path, table: dict[str, dict[str, float]]) -> Path:
+    """Write a horizontal grouped bar chart: per trial (and "mean") one bar per estimator.
+
+    Args:
+        path: PNG file to write.
+        table: trial → (estimator label → RMSE in degrees); the first label is ours.
+    """
+    plt = _pyplot()
+    trials = list(table)
+    labels = list(dict.fromkeys(label for row in table.values() for label in row))
+    means = {
+        label: float(np.nanmean([table[t].get(label, np.nan) for t in trials])) for label in labels
+    }
+    rows, values = list(trials), [table[t] for t in trials]
+    if len(trials) > 1:
+        rows.append("mean over trials")
+        values.append(means)
+    height = 0.8 / max(len(labels), 1)
+    fig, ax = plt.subplots(
+        figsize=(11, max(3.0, 1.2 + 0.24 * len(rows) * max(len(labels), 1))),
+        layout="constrained",
+    )
+    y = np.arange(len(rows))[::-1].astype(float)
+    for k, label in enumerate(labels):
+        widths = np.array([row.get(label, np.nan) for row in values])
+        offset = y + 0.4 - height * (k + 0.5)
+        bars = ax.barh(offset, widths, height=height, color=COLORS[k % len(COLORS)], label=label)
+        ax.bar_label(bars, labels=[f"{w:.2f}" for w in widths], padding=2, fontsize=7)
+    ax.set_yticks(y, rows)
+    ax.set_ylim(y[-1] - 0.55, y[0] + 0.55)
+    if len(trials) > 1:
+        ax.axhline(y[-1] + 0.5, color="0.5", linewidth=0.8)
+    ax.set_xscale("log")
+    _readable_log_axis(ax.xaxis)
+    finite = [v for row in values for v in row.values() if np.isfinite(v) and v > 0]
+    if finite:
+        ax.set_xlim(min(finite) / 2.0, max(finite) * 1.6)
+    ax.set_xlabel("inclination RMSE over motion phases (°, log scale)")
+    ax.set_title("Inclination error per trial")
+    ax.grid(True, axis="x", which="both", alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,208 @@
+"""Play a rosbag2 bag into ROS 2, with its recorded timing, as ``ros2 bag play`` does.
+
+``python -m attitude_estimator.replay BAG [--rate R] [--loop [N]] [--topics T ...]
+[--start S] [--duration D] [--wait-timeout T] [--delay D]``
+
+Every chosen topic is published as raw CDR (no decode / encode), message ``k`` at wall time
+``t0 + (bag_time_k − bag_time_first) / R``. Before the first message the player waits until
+the IMU topic has at least one subscriber (error after ``--wait-timeout`` s), then ``--delay``
+s more so the subscriber's side of the DDS match settles too. ``--loop N`` plays N times,
+``--loop`` alone forever: each pass repeats the same stamps, so a subscriber sees a backward
+time jump at every restart, exactly as with a real bag loop.
+
+QoS: every publisher is RELIABLE, VOLATILE, KEEP_LAST 1000. A reliable publisher matches
+reliable and best-effort (sensor-data) subscribers alike, and the deep queue means the player
+itself never drops a message locally.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .bagio import BagError, bag_time_span, bag_topics, imu_topic, iter_raw
+
+QUEUE_DEPTH = 1000
+LINGER = 0.5  # s between the last message and destroying the publishers
+
+
+@dataclass
+class PlaybackSummary:
+    """What a playback did: passes completed and messages published per topic."""
+
+    loops: int = 0
+    published: dict[str, int] = field(default_factory=dict)
+
+
+def message_class(msgtype: str) -> type:
+    """``"sensor_msgs/msg/Imu"`` → the Python class ``sensor_msgs.msg.Imu``."""
+    package, _, name = msgtype.rpartition("/")
+    package = package.replace("/", ".")
+    try:
+        return getattr(importlib.import_module(package), name)
+    except (ImportError, AttributeError):
+        raise BagError(f"message type {msgtype} is not installed ({package}.{name})") from None
+
+
+def _topics(path: Path, requested: list[str] | None) -> tuple[dict[str, str], str]:
+    available = bag_topics(path)
+    imu = imu_topic(available, path)
+    if not requested:
+        return available, imu
+    chosen = {}
+    for topic in requested:
+        name = topic if topic.startswith("/") else "/" + topic
+        if name not in available:
+            raise BagError(f"{path}: no topic {name} (bag has {', '.join(sorted(available))})")
+        chosen[name] = available[name]
+    return chosen, imu
+
+
+def play(
+    path: str | Path,
+    node: object,
+    *,
+    rate: float = 1.0,
+    loops: int | None = 1,
+    topics: list[str] | None = None,
+    start: float | None = None,
+    duration: float | None = None,
+    wait_timeout: float = 10.0,
+    delay: float = 0.5,
+    stop: Callable[[], bool] = lambda: False,
+    ready: Callable[[], bool] = lambda: True,
+) -> PlaybackSummary:
+    """Publish the bag through publishers created on ``node`` (an ``rclpy.node.Node``).
+
+    Args:
+        rate: time scale, > 0 (2 → twice as fast).
+        loops: passes, ``None`` → until ``stop()`` returns true.
+        topics: topics to play (default: all).
+        start, duration: window in s relative to the bag's first message.
+        wait_timeout: s to wait for a subscriber on the IMU topic.
+        delay: s to wait after that match before the first message.
+        stop: polled between messages; true ends playback early.
+        ready: polled (within ``wait_timeout``) after the subscriber matched, before
+            ``delay``: lets an in-process caller wait until its subscriber has seen the
+            publisher too.
+
+    Raises:
+        BagError: unreadable bag, unknown topic, uninstalled message type, no subscriber.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    if rate <= 0:
+        raise ValueError(f"rate must be > 0, got {rate}")
+    path = Path(path)
+    chosen, imu = _topics(path, topics)
+    first, _ = bag_time_span(path)
+    lo = first + round((start or 0.0) * 1e9)
+    hi = lo + round(duration * 1e9) if duration is not None else None
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=QUEUE_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    publishers = {t: node.create_publisher(message_class(m), t, qos) for t, m in chosen.items()}
+    try:
+        gate = publishers.get(imu) or next(iter(publishers.values()))
+        deadline = time.monotonic() + wait_timeout
+        while gate.get_subscription_count() < 1 or not ready():
+            if time.monotonic() > deadline or stop():
+                raise BagError(f"no subscriber on {gate.topic_name} after {wait_timeout:g} s")
+            time.sleep(0.01)
+        time.sleep(delay)
+        summary = PlaybackSummary(published={t: 0 for t in chosen})
+        while loops is None or summary.loops < loops:
+            if not _one_pass(path, publishers, lo, hi, rate, summary, stop):
+                break
+            summary.loops += 1
+        from rclpy.duration import Duration
+
+        for pub in publishers.values():  # returns at once for best-effort subscribers
+            pub.wait_for_all_acked(Duration(seconds=5))
+        time.sleep(LINGER)  # let DDS send the last samples to best-effort subscribers too
+        return summary
+    finally:
+        for pub in publishers.values():
+            node.destroy_publisher(pub)
+
+
+def _one_pass(path: Path, publishers: dict, lo: int, hi: int | None, rate: float,
+              summary: PlaybackSummary, stop: Callable[[], bool]) -> bool:
+    """Publish one pass; False if ``stop()`` ended it early."""
+    wall0 = bag0 = None
+    for topic, _, bag_time, raw in iter_raw(path, list(publishers), lo, hi):
+        if stop():
+            return False
+        if wall0 is None:
+            wall0, bag0 = time.monotonic(), bag_time
+        wait = wall0 + (bag_time - bag0) * 1e-9 / rate - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        publishers[topic].publish(raw)
+        summary.published[topic] += 1
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: one-line error and exit status 1 on failure, 0 when done (or on Ctrl-C)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m attitude_estimator.replay",
+        description="Play a rosbag2 bag (MCAP / SQLite) into ROS 2 with its recorded timing.",
+    )
+    parser.add_argument("bag", help="bag folder or .mcap / .db3 file")
+    parser.add_argument("--rate", type=float, default=1.0, help="time scale (default 1)")
+    parser.add_argument("--loop", nargs="?", type=int, const=0, default=1, metavar="N",
+                        help="play N times; without N: forever")
+    parser.add_argument("--topics", nargs="+", help="topics to play (default: all)")
+    parser.add_argument("--start", type=float, help="s after the bag's first message")
+    parser.add_argument("--duration", type=float, help="s to play")
+    parser.add_argument("--wait-timeout", type=float, default=10.0,
+                        help="s to wait for a subscriber on the IMU topic (default 10)")
+    parser.add_argument("--delay", type=float, default=0.5,
+                        help="s to wait after the subscriber matched (default 0.5)")
+    args = parser.parse_args(argv)
+    if args.rate <= 0 or args.loop < 0:
+        parser.error("--rate must be > 0 and --loop N >= 1")
+    try:
+        bag_topics(args.bag)  # fail on a bad bag before starting ROS
+    except BagError as error:
+        print(f"replay: error: {error}", file=sys.stderr)
+        return 1
+
+    import rclpy
+    from rclpy.node import Node
+
+    stopping = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    rclpy.init()
+    node = Node("bag_player")
+    try:
+        summary = play(
+            args.bag, node, rate=args.rate, loops=args.loop or None, topics=args.topics,
+            start=args.start, duration=args.duration, wait_timeout=args.wait_timeout,
+            delay=args.delay, stop=lambda: bool(stopping),
+        )
+    except BagError as error:
+        print(f"replay: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    counts = ", ".join(f"{t}: {n}" for t, n in summary.published.items())
+    print(f"replay: {summary.loops} pass(es) of {args.bag} ({counts})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

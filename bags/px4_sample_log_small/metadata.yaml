@@ -1,0 +1,68 @@
+rosbag2_bagfile_information:
+  compression_format: ''
+  compression_mode: ''
+  custom_data: null
+  duration:
+    nanoseconds: 6496152000
+  files:
+  - duration:
+      nanoseconds: 6496152000
+    message_count: 2596
+    path: px4_sample_log_small.mcap
+    starting_time:
+      nanoseconds_since_epoch: 20326716000
+  message_count: 2596
+  relative_file_paths:
+  - px4_sample_log_small.mcap
+  ros_distro: rosbags
+  starting_time:
+    nanoseconds_since_epoch: 20326716000
+  storage_identifier: mcap
+  topics_with_message_count:
+  - message_count: 1298
+    topic_metadata:
+      name: /imu/data_raw
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 100
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: sensor_msgs/msg/Imu
+      type_description_hash: 
+        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
+  - message_count: 1298
+    topic_metadata:
+      name: /ground_truth/attitude
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 100
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: geometry_msgs/msg/QuaternionStamped
+      type_description_hash: 
+        RIHS01_381add86c6c3160644d228ca342182c7fd6c7fab11c7a85ad817a9cc22dbac6e
+  version: 9

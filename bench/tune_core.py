@@ -1,0 +1,98 @@
+"""Measure the estimator core: µs per sample (update loop), batch samples/s, filterpy cost.
+
+Usage: ``python bench/tune_core.py [trial.hdf5]`` (default: the first shared BROAD trial).
+Prints numbers only; nothing here is asserted (no timed tests).
+"""
+
+from __future__ import annotations
+
+import glob
+import sys
+import time
+
+import h5py
+import numpy as np
+from filterpy.kalman import KalmanFilter, predict, update
+
+from attitude_estimator.estimator import AttitudeEstimator, estimate_batch
+from attitude_estimator.parameters import EstimatorParameters
+
+
+def _load(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    with h5py.File(path) as f:
+        rate = float(f.attrs["sampling_rate"])
+        gyro = np.asarray(f["imu_gyr"], dtype=float)
+        accel = np.asarray(f["imu_acc"], dtype=float)
+    stamps = np.arange(1, len(gyro) + 1) / rate
+    return stamps, gyro, accel
+
+
+def per_sample_us(stamps, gyro, accel, params: EstimatorParameters, repeat: int = 3) -> float:
+    """Best-of-``repeat`` wall time of ``AttitudeEstimator.update`` per sample, µs."""
+    rows = list(zip(stamps.tolist(), gyro.tolist(), accel.tolist(), strict=True))
+    best = float("inf")
+    for _ in range(repeat):
+        est = AttitudeEstimator(params)
+        update = est.update
+        t0 = time.perf_counter()
+        for t, (gx, gy, gz), (ax, ay, az) in rows:
+            update(t, gx, gy, gz, ax, ay, az)
+        best = min(best, time.perf_counter() - t0)
+    return best / len(rows) * 1e6
+
+
+def batch_rate(stamps, gyro, accel, params: EstimatorParameters, repeat: int = 3) -> float:
+    """Best-of-``repeat`` samples/s of :func:`estimate_batch` (covariances included)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        estimate_batch(stamps, gyro, accel, params)
+        best = min(best, time.perf_counter() - t0)
+    return len(stamps) / best
+
+
+def filterpy_us(n: int = 5000) -> tuple[float, float]:
+    """µs of one predict + 2-D update: (functional API, KalmanFilter class)."""
+    P = np.eye(6) * 1e-4
+    F = np.eye(6)
+    F[:3, 3:] = -0.04 * np.eye(3)
+    Q = np.eye(6) * 1e-6
+    H = np.zeros((2, 6))
+    H[0, 1], H[1, 0] = -1.0, 1.0
+    R = np.eye(2) * 1e-3
+    z = np.array([0.01, 0.02])
+    x = np.zeros(6)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        x1, P1 = predict(x, P, F, Q)
+        update(x1, P1, z, R, H)
+    functional = (time.perf_counter() - t0) / n * 1e6
+    kf = KalmanFilter(dim_x=6, dim_z=2)
+    kf.F, kf.Q, kf.H = F, Q, H
+    zc = z.reshape(2, 1)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        kf.x = np.zeros((6, 1))
+        kf.P = P
+        kf.predict()
+        kf.update(zc, R=R)
+    cls = (time.perf_counter() - t0) / n * 1e6
+    return functional, cls
+
+
+def main() -> None:
+    path = sys.argv[1] if len(sys.argv) > 1 else sorted(
+        glob.glob("/work/shared/datasets/broad/*.hdf5"))[0]
+    stamps, gyro, accel = _load(path)
+    p = EstimatorParameters()
+    print(f"{path}: {len(stamps)} samples")
+    print(f"update, EKF on:   {per_sample_us(stamps, gyro, accel, p):6.2f} µs/sample")
+    print(f"update, gyro only:{per_sample_us(stamps, gyro, accel, p.replace(use_ekf=False)):6.2f}"
+          " µs/sample")
+    print(f"estimate_batch:   {batch_rate(stamps, gyro, accel, p):8.0f} samples/s")
+    f, c = filterpy_us()
+    print(f"filterpy predict+update: functional {f:.1f} µs, KalmanFilter class {c:.1f} µs")
+
+
+if __name__ == "__main__":
+    main()

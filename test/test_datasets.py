@@ -1,0 +1,134 @@
+"""Loading BROAD .hdf5 trials and bags through datasets.load, and its errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from attitude_estimator import datasets
+from attitude_estimator.datasets import DatasetError
+
+BROAD = Path("/work/shared/datasets/broad")
+TRIAL = BROAD / "02_undisturbed_slow_rotation_B.hdf5"
+RATE = 285.7142857142857
+
+
+def write_trial(path: Path, n: int = 20, drop: str | None = None) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(3)
+    data = {
+        "imu_gyr": rng.normal(size=(n, 3)),
+        "imu_acc": rng.normal(size=(n, 3)) + np.array([0.0, 0.0, 9.81]),
+        "opt_quat": np.tile([1.0, 0, 0, 0], (n, 1)),
+        "movement": np.arange(n) >= n // 2,
+    }
+    data["opt_quat"][:3] = np.nan
+    with h5py.File(path, "w") as f:
+        for name, value in data.items():
+            if name != drop:
+                f[name] = value
+        f.attrs["sampling_rate"] = 200.0
+    return data
+
+
+def test_synthetic_trial_is_read_exactly(tmp_path: Path) -> None:
+    data = write_trial(tmp_path / "05_my_trial.hdf5")
+    (rec,) = datasets.load(tmp_path / "05_my_trial.hdf5")
+    assert rec.name == "05_my_trial" and rec.kind == "broad" and rec.rate_hz == 200.0
+    np.testing.assert_array_equal(rec.stamps, np.arange(20) / 200.0)
+    np.testing.assert_array_equal(rec.gyro, data["imu_gyr"])
+    np.testing.assert_array_equal(rec.accel, data["imu_acc"])
+    np.testing.assert_array_equal(rec.reference, data["opt_quat"])  # NaN rows kept
+    assert rec.movement.dtype == bool
+    np.testing.assert_array_equal(rec.movement, data["movement"])
+
+
+def test_real_broad_trial() -> None:
+    (rec,) = datasets.load(TRIAL)
+    assert rec.name == TRIAL.stem and rec.kind == "broad"
+    assert rec.rate_hz == pytest.approx(RATE)
+    assert len(rec) == 53240 and rec.reference.shape == (53240, 4)
+    assert rec.stamps[1] == pytest.approx(1 / RATE) and rec.stamps[0] == 0.0
+    assert np.isnan(rec.reference).any() and 0 < rec.movement.sum() < len(rec)
+    # at rest at the start the accelerometer reads ≈ g
+    assert np.linalg.norm(rec.accel[:100].mean(axis=0)) == pytest.approx(9.81, abs=0.3)
+
+
+def test_folder_loads_all_trials_sorted() -> None:
+    recs = datasets.load(BROAD)
+    names = [r.name for r in recs]
+    assert len(recs) == 12 and names == sorted(names)
+    assert all(r.kind == "broad" for r in recs)
+
+
+def test_folder_mixes_bags_and_trials(tmp_path: Path) -> None:
+    from attitude_estimator import convert
+
+    write_trial(tmp_path / "a_trial.hdf5")
+    convert.convert("broad", TRIAL, tmp_path / "b_bag", start=40.0, duration=2.0)
+    (tmp_path / "notes.txt").write_text("ignored")
+    recs = datasets.load(tmp_path)
+    assert [r.name for r in recs] == ["a_trial", "b_bag"]
+    bag = recs[1]
+    assert bag.kind == "broad" and 560 <= len(bag) <= 580
+    (direct,) = datasets.load(tmp_path / "b_bag")
+    np.testing.assert_array_equal(direct.gyro, bag.gyro)
+    # the bag holds the same samples as the trial (clip from 40 s)
+    (trial,) = datasets.load(TRIAL)
+    first = round(40.0 * RATE)
+    k = int(np.argmin(np.abs(np.linalg.norm(trial.gyro[first - 5:first + 5] - bag.gyro[0],
+                                            axis=1)))) + first - 5
+    np.testing.assert_allclose(bag.gyro, trial.gyro[k:k + len(bag)], atol=1e-6)
+
+
+def test_bag_errors_become_dataset_errors(tmp_path: Path) -> None:
+    bag = tmp_path / "broken_bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("not: a rosbag2 metadata file\n")
+    with pytest.raises(DatasetError) as info:
+        datasets.load(bag)
+    assert "broken_bag" in str(info.value) and "\n" not in str(info.value)
+    (tmp_path / "x.mcap").write_bytes(b"\x00garbage" * 10)
+    with pytest.raises(DatasetError) as info:
+        datasets.load(tmp_path / "x.mcap")
+    assert "x.mcap" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_missing_path() -> None:
+    with pytest.raises(DatasetError, match="no such file"):
+        datasets.load("/nonexistent/trial.hdf5")
+
+
+def test_corrupt_file(tmp_path: Path) -> None:
+    path = tmp_path / "garbage.hdf5"
+    path.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(DatasetError) as info:
+        datasets.load(path)
+    assert "garbage.hdf5" in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("drop", ["imu_gyr", "opt_quat", "movement"])
+def test_missing_dataset_is_named(tmp_path: Path, drop: str) -> None:
+    write_trial(tmp_path / "t.hdf5", drop=drop)
+    with pytest.raises(DatasetError, match=drop):
+        datasets.load(tmp_path / "t.hdf5")
+
+
+def test_inconsistent_lengths(tmp_path: Path) -> None:
+    path = tmp_path / "t.hdf5"
+    write_trial(path)
+    with h5py.File(path, "a") as f:
+        del f["movement"]
+        f["movement"] = np.zeros(5, dtype=bool)
+    with pytest.raises(DatasetError, match="movement"):
+        datasets.load(path)
+
+
+def test_empty_folder_and_unknown_file(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match=r"no \.hdf5"):
+        datasets.load(tmp_path)
+    (tmp_path / "x.csv").write_text("1,2\n")
+    with pytest.raises(DatasetError, match="not a BROAD"):
+        datasets.load(tmp_path / "x.csv")

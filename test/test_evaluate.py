@@ -1,0 +1,271 @@
+"""The evaluation CLI end to end (subprocess, ROS-free), its errors, the peers' conventions and
+the plot helpers."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from attitude_estimator import datasets, metrics, peers, plots
+from attitude_estimator import quaternion as quat
+from attitude_estimator.recording import Recording
+
+REPO = Path(__file__).resolve().parents[1]
+TRIAL = Path("/work/shared/datasets/broad/02_undisturbed_slow_rotation_B.hdf5")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+# Runs the module as `-m` would, with rclpy made unimportable: proves the CLI is ROS-free.
+ROS_FREE = ("import runpy, sys; sys.modules['rclpy'] = None; sys.argv[0] = 'evaluate'; "
+            "runpy.run_module('attitude_estimator.evaluate', run_name='__main__')")
+
+
+def run_cli(*args: str | Path, ros_free: bool = True) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-c", ROS_FREE] if ros_free else [
+        sys.executable, "-m", "attitude_estimator.evaluate"]
+    return subprocess.run([*command, *map(str, args)], cwd=REPO, capture_output=True,
+                          text=True, timeout=600)
+
+
+def assert_one_line_error(result: subprocess.CompletedProcess, status: int, *words: str) -> None:
+    assert result.returncode == status, result.stderr
+    assert "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    for word in words:
+        assert word in lines[0]
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Samples 8000..20000 of a real trial (rest, then the start of the motion phase)."""
+    path = tmp_path_factory.mktemp("clip") / "clip_02.hdf5"
+    with h5py.File(TRIAL, "r") as src, h5py.File(path, "w") as dst:
+        for name in ("imu_gyr", "imu_acc", "opt_quat", "movement"):
+            dst[name] = src[name][8000:20000]
+        dst.attrs["sampling_rate"] = src.attrs["sampling_rate"]
+    return path
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """One `python -m attitude_estimator.evaluate TRIAL --json --estimates --plot` run."""
+    out = tmp_path_factory.mktemp("full")
+    result = run_cli(TRIAL, "--json", out / "r.json", "--estimates", out / "est",
+                     "--plot", out / "plots", ros_free=False)
+    assert result.returncode == 0, result.stderr
+    return {"out": out, "result": result, "json": json.loads((out / "r.json").read_text())}
+
+
+def test_cli_json_schema_and_table(full_run: dict) -> None:
+    document = full_run["json"]
+    assert set(document) >= {"trials", "mean_inclination_rmse_deg"}
+    entry = document["trials"][TRIAL.stem]
+    (rec,) = datasets.load(TRIAL)
+    assert entry["samples"] == len(rec)
+    assert isinstance(entry["inclination_rmse_deg"], float)
+    assert 0.0 < entry["inclination_rmse_deg"] < 10.0
+    means = [t["inclination_rmse_deg"] for t in document["trials"].values()]
+    assert document["mean_inclination_rmse_deg"] == pytest.approx(np.mean(means), abs=1e-12)
+    table = full_run["result"].stdout
+    assert TRIAL.stem in table and "mean" in table
+    assert f"{entry['inclination_rmse_deg']:.3f}" in table
+
+
+def test_cli_estimates_csv(full_run: dict) -> None:
+    path = full_run["out"] / "est" / f"{TRIAL.stem}.csv"
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["t", "qw", "qx", "qy", "qz"]
+    assert len(rows) - 1 == full_run["json"]["trials"][TRIAL.stem]["samples"]
+    values = np.array(rows[1:], dtype=float)
+    (rec,) = datasets.load(TRIAL)
+    np.testing.assert_allclose(values[:, 0], rec.stamps, atol=1e-9)
+    finite = np.all(np.isfinite(values[:, 1:]), axis=1)
+    assert finite.mean() > 0.99
+    np.testing.assert_allclose(np.linalg.norm(values[finite, 1:], axis=1), 1.0, atol=1e-8)
+
+
+def test_cli_plots_are_real_images(full_run: dict) -> None:
+    import matplotlib.image
+
+    for name in (f"{TRIAL.stem}_error.png", "summary.png"):
+        path = full_run["out"] / "plots" / name
+        assert path.read_bytes()[:8] == PNG_SIGNATURE
+        assert path.stat().st_size > 10_000
+        image = matplotlib.image.imread(path)
+        assert image.shape[0] > 300 and image.shape[1] > 600
+        assert image[..., :3].std() > 0.05  # not a blank canvas
+
+
+def test_cli_rmse_equals_metrics_of_estimate_batch(full_run: dict) -> None:
+    from attitude_estimator.estimator import estimate_batch
+    from attitude_estimator.parameters import EstimatorParameters
+
+    (rec,) = datasets.load(TRIAL)
+    batch = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters())
+    direct = metrics.evaluate_trial(batch.quaternions, rec)
+    entry = full_run["json"]["trials"][TRIAL.stem]
+    assert entry["inclination_rmse_deg"] == pytest.approx(direct.inclination_rmse_deg, abs=1e-9)
+    assert entry["scored_samples"] == direct.scored_samples
+    values = np.loadtxt(full_run["out"] / "est" / f"{TRIAL.stem}.csv", delimiter=",",
+                        skiprows=1)
+    np.testing.assert_allclose(values[:, 1:], batch.quaternions, atol=1e-9)
+
+
+def test_param_override_changes_result(clip: Path, tmp_path: Path) -> None:
+    runs = {}
+    for label, extra in {"default": [], "gyro_only": ["--param", "use_ekf=false"],
+                         "slow": ["--param", "correction_rate=5", "--param", "init_time=0"]
+                         }.items():
+        result = run_cli(clip, "--json", tmp_path / f"{label}.json", *extra)
+        assert result.returncode == 0, result.stderr
+        runs[label] = json.loads((tmp_path / f"{label}.json").read_text())
+    rmse = {k: v["trials"]["clip_02"]["inclination_rmse_deg"] for k, v in runs.items()}
+    assert rmse["gyro_only"] != pytest.approx(rmse["default"], abs=1e-6)
+    assert rmse["slow"] != pytest.approx(rmse["default"], abs=1e-6)
+    assert runs["gyro_only"]["parameters"]["use_ekf"] is False
+    assert runs["slow"]["parameters"]["correction_rate"] == 5.0
+
+
+def test_ned_output_scores_like_enu(clip: Path, tmp_path: Path) -> None:
+    enu = run_cli(clip, "--json", tmp_path / "enu.json")
+    ned = run_cli(clip, "--json", tmp_path / "ned.json", "--param", "world_frame=ned")
+    assert enu.returncode == 0 and ned.returncode == 0, ned.stderr
+    a, b = (json.loads((tmp_path / f).read_text())["mean_inclination_rmse_deg"]
+            for f in ("enu.json", "ned.json"))
+    assert b == pytest.approx(a, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("param", "words"),
+    [
+        ("no_such_parameter=1", ["no_such_parameter", "unknown"]),
+        ("use_ekf=maybe", ["use_ekf", "true/false"]),
+        ("max_dt=abc", ["max_dt", "number"]),
+        ("max_dt=-1", ["max_dt"]),
+        ("integrator=euler", ["integrator"]),
+        ("use_ekf", ["NAME=VALUE"]),
+    ],
+)
+def test_invalid_param_exits_2_with_message(clip: Path, param: str, words: list[str]) -> None:
+    assert_one_line_error(run_cli(clip, "--param", param), 2, *words)
+
+
+def test_compare_adds_peers_side_by_side(clip: Path, tmp_path: Path) -> None:
+    pytest.importorskip("vqf")
+    pytest.importorskip("imufusion")
+    result = run_cli(clip, "--compare", "vqf,fusion", "--json", tmp_path / "r.json",
+                     "--plot", tmp_path / "plots")
+    assert result.returncode == 0, result.stderr
+    document = json.loads((tmp_path / "r.json").read_text())
+    entry = document["trials"]["clip_02"]
+    (rec,) = datasets.load(clip)
+    for name in ("vqf", "fusion"):
+        direct = metrics.evaluate_trial(peers.run_peer(name, rec), rec)
+        assert entry["peers"][name]["inclination_rmse_deg"] == pytest.approx(
+            direct.inclination_rmse_deg, abs=1e-9)
+        assert document["peers_mean_inclination_rmse_deg"][name] == pytest.approx(
+            direct.inclination_rmse_deg, abs=1e-9)
+    header = next(line for line in result.stdout.splitlines() if line.startswith("trial"))
+    assert header.split()[2:] == ["ours", "vqf", "fusion"]
+
+
+def test_missing_peer_library_is_a_clear_error(clip: Path) -> None:
+    blocked = ROS_FREE.replace("sys.modules['rclpy'] = None;",
+                               "sys.modules['rclpy'] = None; sys.modules['vqf'] = None;")
+    result = subprocess.run([sys.executable, "-c", blocked, str(clip), "--compare", "vqf"],
+                            cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert_one_line_error(result, 1, "vqf", "pip install")
+
+
+def test_unknown_peer_exits_2(clip: Path) -> None:
+    assert_one_line_error(run_cli(clip, "--compare", "vqf,kalman9000"), 2, "kalman9000")
+
+
+def test_missing_file_exits_1(tmp_path: Path) -> None:
+    missing = tmp_path / "nope.hdf5"
+    assert_one_line_error(run_cli(missing, "--json", tmp_path / "r.json"), 1, str(missing))
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_corrupt_file_exits_1(tmp_path: Path) -> None:
+    garbage = tmp_path / "garbage.hdf5"
+    garbage.write_bytes(np.random.default_rng(1).bytes(10_000))
+    assert_one_line_error(run_cli(garbage), 1, str(garbage))
+
+
+def test_px4_bag_reports_roll_pitch(tmp_path: Path) -> None:
+    from attitude_estimator import convert
+
+    bag = tmp_path / "px4_small"
+    convert.convert("px4", "/work/shared/datasets/px4/sample_log_small.ulg", bag)
+    result = run_cli(bag, "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stderr
+    entry = json.loads((tmp_path / "r.json").read_text())["trials"]["px4_small"]
+    assert entry["kind"] == "px4"
+    for key in ("roll_rms_deg", "pitch_rms_deg", "roll_pitch_rms_deg"):
+        assert math.isfinite(entry[key]) and entry[key] >= 0.0
+    combined = math.sqrt((entry["roll_rms_deg"] ** 2 + entry["pitch_rms_deg"] ** 2) / 2)
+    assert entry["roll_pitch_rms_deg"] == pytest.approx(combined, rel=1e-6)
+    assert "roll" in result.stdout and "px4_small" in result.stdout
+
+
+# --- peers: conventions checked at rest and while tumbling ---------------------------------
+
+
+def synthetic_recording(rate: float = 200.0) -> Recording:
+    """5 s at rest tilted (roll 0.5, pitch −0.3 rad), then 15 s tumbling at a constant body
+    rate: q(t) = q0 ⊗ exp(½ ω t) exactly; accel = R(q)ᵀ (0, 0, g), the specific force."""
+    n_rest, n_move = int(5 * rate), int(15 * rate)
+    q0 = quat.from_euler(0.5, -0.3, 0.2)
+    omega = np.array([0.3, -0.5, 0.8])
+    t = np.arange(n_rest + n_move) / rate
+    moving = np.clip(t - 5.0, 0.0, None)
+    q = quat.multiply(q0, quat.exp(0.5 * omega * moving[:, None]))
+    gyro = np.where((t >= 5.0)[:, None], omega, 0.0)
+    accel = quat.rotate(quat.conjugate(q), np.array([0.0, 0.0, 9.81]))
+    return Recording(name="synthetic", stamps=t, gyro=gyro, accel=accel, reference=q,
+                     movement=t >= 2.0, kind="broad", rate_hz=rate)
+
+
+@pytest.mark.parametrize("name", ["vqf", "fusion", "madgwick"])
+def test_peer_convention_at_rest_and_tumbling(name: str) -> None:
+    pytest.importorskip({"vqf": "vqf", "fusion": "imufusion", "madgwick": "ahrs"}[name])
+    rec = synthetic_recording()
+    estimate = peers.run_peer(name, rec)
+    assert estimate.shape == (len(rec), 4)
+    error = np.degrees(metrics.inclination_error(estimate, rec.reference))
+    t = rec.stamps
+    assert np.nanmax(error[(t > 3.0) & (t < 5.0)]) < 1.0  # at rest, converged
+    assert np.sqrt(np.nanmean(error[t > 5.0] ** 2)) < 3.0  # tumbling: a conjugate gives tens
+
+
+def test_peer_skips_unusable_samples_and_unknown_name() -> None:
+    pytest.importorskip("vqf")
+    rec = synthetic_recording()
+    rec.accel[0] = np.nan
+    rec.gyro[500] = np.nan
+    estimate = peers.run_peer("vqf", rec)
+    assert np.all(np.isnan(estimate[0]))
+    np.testing.assert_array_equal(estimate[500], estimate[499])
+    with pytest.raises(peers.PeerError, match="unknown peer"):
+        peers.run_peer("kalman9000", rec)
+
+
+# --- plot helpers --------------------------------------------------------------------------
+
+
+def test_motion_phases_and_moving_rms() -> None:
+    movement = np.array([0, 1, 1, 0, 0, 1, 1, 1], dtype=bool)
+    assert plots.motion_phases(movement) == [(1, 3), (5, 8)]
+    assert plots.motion_phases(np.ones(3, dtype=bool)) == [(0, 3)]
+    values = np.array([3.0, 4.0, np.nan, 0.0])
+    smoothed = plots.moving_rms(values, 2)  # window [k-1, k+1)
+    np.testing.assert_allclose(smoothed, [3.0, math.sqrt(12.5), 4.0, 0.0])

@@ -1,0 +1,331 @@
+"""Faults over real DDS against the real node process (``attitude_estimator`` console script).
+
+Run inside the private network namespace (``scripts/test``). The node runs as its own process
+with its default best-effort input, as deployed; this test process publishes Imu messages
+(stamps = send time unless a scenario says otherwise) and records ``attitude`` and
+``/diagnostics``. Scenarios: the IMU stops for 10 s and resumes, the node is killed and
+restarted mid-stream, a stream looped 3 times, a publisher restarting with a new clock origin,
+a burst of 10,000 messages in about 0.1 s, and parameter changes during a stream. Throughout:
+every attitude is a finite unit quaternion and the node stays alive; afterwards it is level
+again within 1°.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from conftest import spin_until
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import QuaternionStamped
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+from imu_source import ImuTemplates  # noqa: E402
+
+RATE_HZ = 200.0
+INPUT = "attitude_estimator: IMU input"
+_ids = itertools.count()
+
+
+def node_command() -> list[str]:
+    script = ROOT / ".venv" / "bin" / "attitude_estimator"
+    return [str(script)] if script.exists() else [sys.executable, "-m", "attitude_estimator.node"]
+
+
+def inclination_deg(msg: QuaternionStamped) -> float:
+    """Tilt from level of an ENU attitude, degrees: 2·arccos(√(w² + z²))."""
+    q = msg.quaternion
+    return math.degrees(2.0 * math.acos(min(1.0, math.sqrt(q.w * q.w + q.z * q.z))))
+
+
+def is_finite_unit(msg: QuaternionStamped) -> bool:
+    v = (msg.quaternion.x, msg.quaternion.y, msg.quaternion.z, msg.quaternion.w)
+    return all(math.isfinite(c) for c in v) and abs(math.sqrt(sum(c * c for c in v)) - 1) < 1e-6
+
+
+class Rig:
+    """The node process plus a peer node in this process that feeds and watches it."""
+
+    def __init__(self, peer: object, tmp: Path) -> None:
+        n = next(_ids)
+        self.namespace = f"/faults{n}"
+        self.frame_id = f"imu_fault{n}"  # diagnostics hardware_id: tells our node apart
+        self.peer = peer
+        self.log = tmp / "node.log"
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(peer)
+        self.publisher = peer.create_publisher(Imu, f"{self.namespace}/imu/data_raw",
+                                               qos_profile_sensor_data)
+        self.attitudes: list[QuaternionStamped] = []
+        self.diagnostics: list[DiagnosticStatus] = []
+        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        self.subscriptions = [
+            peer.create_subscription(QuaternionStamped, f"{self.namespace}/attitude",
+                                     self.attitudes.append, qos),
+            peer.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 100),
+        ]
+        self.templates = ImuTemplates(frame_id=self.frame_id)
+        self.process: subprocess.Popen | None = None
+        self.sent = 0
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self.diagnostics += [s for s in msg.status if s.hardware_id == self.frame_id]
+
+    # ------------------------------------------------------------------ node process
+    def start_node(self, *params: str) -> None:
+        """Start the node with ``-p`` parameters; wait until it is matched both ways."""
+        cmd = [*node_command(), "--ros-args", "-r", f"__ns:={self.namespace}",
+               "-p", "diagnostics_period:=0.2", "-p", "stale_input_timeout:=0.5"]
+        for p in params:
+            cmd += ["-p", p]
+        old = self._endpoints()  # a killed node's endpoints linger until their lease ends
+        with open(self.log, "ab") as log:
+            self.process = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+        sub = self.subscriptions[0]
+        assert self.wait_for(lambda: all(new - o for new, o in zip(self._endpoints(), old,
+                                                                    strict=True))
+                             and self.publisher.get_subscription_count() >= 1
+                             and sub.get_publisher_count() >= 1, 20.0), self.log.read_text()
+
+    def _endpoints(self) -> tuple[set[bytes], set[bytes]]:
+        """GIDs of the input subscriptions and attitude publishers in the ROS graph."""
+        subs = self.peer.get_subscriptions_info_by_topic(f"{self.namespace}/imu/data_raw")
+        pubs = self.peer.get_publishers_info_by_topic(f"{self.namespace}/attitude")
+        return ({bytes(i.endpoint_gid) for i in subs}, {bytes(i.endpoint_gid) for i in pubs})
+
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def stop_node(self) -> int:
+        assert self.process is not None
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        return self.process.returncode
+
+    # ------------------------------------------------------------------ feeding
+    def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        return spin_until(self.executor, predicate, timeout)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=min(left, 0.01))
+
+    def stream(self, seconds: float, stamp_ns: Callable[[], int] = time.time_ns,
+               publisher: object | None = None) -> None:
+        """Publish at RATE_HZ for ``seconds`` (level, slow yaw), spinning in between."""
+        publisher = publisher or self.publisher
+        start = time.monotonic()
+        for k in range(round(seconds * RATE_HZ)):
+            publisher.publish(self.templates.next(stamp_ns()))
+            self.sent += 1
+            due = start + (k + 1) / RATE_HZ
+            while (left := due - time.monotonic()) > 0:
+                self.executor.spin_once(timeout_sec=left)
+
+    # ------------------------------------------------------------------ reading
+    def input_values(self) -> dict[str, str]:
+        """Key/values of the latest IMU-input diagnostic status of our node."""
+        for status in reversed(self.diagnostics):
+            if status.name == INPUT:
+                return {kv.key: kv.value for kv in status.values}
+        raise AssertionError("no diagnostics from the node")
+
+    def count(self, key: str) -> int:
+        return int(self.input_values()[key])
+
+    def wait_diagnostics(self, predicate: Callable[[dict[str, str]], bool],
+                         timeout: float = 10.0) -> dict[str, str]:
+        def ok() -> bool:
+            try:
+                return predicate(self.input_values())
+            except AssertionError:
+                return False
+        assert self.wait_for(ok, timeout), self.input_values() if self.diagnostics else None
+        return self.input_values()
+
+    def check_outputs(self) -> None:
+        """Every attitude so far valid, the node alive, the last attitude level within 1°."""
+        assert self.attitudes
+        bad = [m for m in self.attitudes if not is_finite_unit(m)]
+        assert not bad, bad[:3]
+        assert self.alive(), self.log.read_text()[-3000:]
+        assert inclination_deg(self.attitudes[-1]) < 1.0
+
+    def set_parameters(self, *params: Parameter) -> list:
+        client = self.peer.create_client(
+            SetParameters, f"{self.namespace}/attitude_estimator/set_parameters")
+        try:
+            assert client.wait_for_service(timeout_sec=10.0)
+            future = client.call_async(SetParameters.Request(
+                parameters=[p.to_parameter_msg() for p in params]))
+            assert self.wait_for(future.done, 10.0)
+            return future.result().results
+        finally:
+            self.peer.destroy_client(client)
+
+    def close(self) -> None:
+        if self.process is not None:
+            self.stop_node()
+        for sub in self.subscriptions:
+            self.peer.destroy_subscription(sub)
+        self.peer.destroy_publisher(self.publisher)
+        self.executor.remove_node(self.peer)
+
+
+@pytest.fixture(scope="module")
+def peer(rclpy_context) -> Iterator[object]:
+    import rclpy
+
+    node = rclpy.create_node("fault_peer")
+    yield node
+    node.destroy_node()
+
+
+@pytest.fixture
+def rig(peer, tmp_path) -> Iterator[Rig]:
+    r = Rig(peer, tmp_path)
+    yield r
+    r.close()
+
+
+def test_imu_stops_for_10_s_and_resumes(rig: Rig) -> None:
+    rig.start_node()
+    rig.stream(2.0)
+    rig.wait_diagnostics(lambda v: int(v["received"]) > 0)
+    gaps = rig.count("re-initialised after gap")
+    rig.spin_for(10.0)  # the IMU really stops
+    stale = [s for s in rig.diagnostics if s.name == INPUT and s.level == DiagnosticStatus.WARN
+             and "no IMU message for" in s.message]
+    assert stale, [s.message for s in rig.diagnostics[-5:]]
+    before = len(rig.attitudes)
+    rig.stream(2.0)
+    values = rig.wait_diagnostics(lambda v: int(v["re-initialised after gap"]) > gaps)
+    assert int(values["re-initialised after gap"]) == gaps + 1
+    assert len(rig.attitudes) > before
+    latest = next(s for s in reversed(rig.diagnostics) if s.name == INPUT)
+    assert latest.level == DiagnosticStatus.OK, latest.message
+    rig.check_outputs()
+
+
+def test_node_killed_and_restarted_mid_stream(rig: Rig) -> None:
+    rig.start_node()
+    rig.stream(1.0)
+    first_run = len(rig.attitudes)
+    assert first_run > 0
+    rig.process.kill()  # SIGKILL: no clean shutdown
+    rig.process.wait()
+    rig.stream(1.0)  # nobody listening
+    rig.start_node()
+    for _ in range(10):  # until the new process's output arrives (discovery may lag)
+        rig.stream(0.5)
+        if len(rig.attitudes) > first_run:
+            break
+    assert len(rig.attitudes) > first_run
+    rig.stream(2.0)
+    rig.wait_diagnostics(lambda v: int(v["published"]) > 0)
+    rig.check_outputs()
+    assert rig.stop_node() == 0
+
+
+def test_stream_looped_three_times_resets_three_times(rig: Rig) -> None:
+    rig.start_node()
+    origin = 1_000 * 1_000_000_000
+    for _ in range(4):  # the recording, then 3 loops whose stamps restart at the origin
+        stamps = (origin + k * 5_000_000 for k in itertools.count())
+        rig.stream(2.0, stamp_ns=lambda s=stamps: next(s))
+    values = rig.wait_diagnostics(lambda v: int(v["received"]) >= 4 * 380)
+    assert int(values["time resets (backward jump)"]) == 3
+    rig.check_outputs()
+
+
+def test_publisher_restarts_with_new_clock_origin(rig: Rig, peer) -> None:
+    rig.start_node()
+    rig.stream(1.5)  # wall-clock stamps
+    rig.peer.destroy_publisher(rig.publisher)
+    values = rig.wait_diagnostics(lambda v: int(v["received"]) > 0)
+    resets, gaps = int(values["time resets (backward jump)"]), int(values["re-initialised "
+                                                                          "after gap"])
+    for origin_ns in (5 * 1_000_000_000, time.time_ns() + 3_600 * 1_000_000_000):
+        # a new publisher (a restarted driver): simulated time from 5 s, then a clock an hour
+        # ahead: a backward jump (reset) and then a forward gap (re-initialisation)
+        rig.publisher = rig.peer.create_publisher(Imu, f"{rig.namespace}/imu/data_raw",
+                                                  qos_profile_sensor_data)
+        assert rig.wait_for(lambda: rig.publisher.get_subscription_count() >= 1, 20.0)
+        stamps = (origin_ns + k * 5_000_000 for k in itertools.count())
+        rig.stream(1.5, stamp_ns=lambda s=stamps: next(s))
+        if origin_ns < time.time_ns():
+            rig.peer.destroy_publisher(rig.publisher)
+    values = rig.wait_diagnostics(
+        lambda v: int(v["re-initialised after gap"]) > gaps
+        and int(v["time resets (backward jump)"]) > resets)
+    assert int(values["time resets (backward jump)"]) == resets + 1
+    assert int(values["re-initialised after gap"]) == gaps + 1
+    rig.check_outputs()
+
+
+def test_burst_of_10000_messages(rig: Rig) -> None:
+    rig.start_node()
+    rig.stream(1.0)
+    received = rig.wait_diagnostics(lambda v: int(v["received"]) > 0)["received"]
+    t0 = time.time_ns()
+    publish, make = rig.publisher.publish, rig.templates.next
+    for k in range(10_000):  # ~0.1 s of stamps 10 µs apart, as fast as rclpy publishes
+        publish(make(t0 + k * 10_000))
+    rig.sent += 10_000
+    rig.spin_for(max(0.0, (t0 + 100_000_000 - time.time_ns()) * 1e-9) + 0.01)
+    rig.stream(2.0)
+    values = rig.wait_diagnostics(lambda v: int(v["received"]) > int(received) + 390)
+    arrived = int(values["received"])
+    assert 0 < arrived <= rig.sent  # queue overflow may drop some: never more than sent
+    print(f"burst: node received {arrived} of {rig.sent} sent, "
+          f"published {values['published']}, gaps {values['re-initialised after gap']}")
+    assert int(values["invalid output suppressed"]) == 0
+    rig.check_outputs()
+    assert rig.stop_node() == 0
+
+
+def test_parameter_updates_during_stream(rig: Rig) -> None:
+    rig.start_node()
+    rig.stream(1.0)
+    results = rig.set_parameters(Parameter("use_ekf", value=False))
+    assert results[0].successful
+    rig.stream(0.5)
+    results = rig.set_parameters(Parameter("max_dt", value=-1.0),
+                                 Parameter("qos_depth", value=7),
+                                 Parameter("world_frame", value="sideways"))
+    assert not any(r.successful for r in results)  # out of range, read-only, bad choice
+    rig.spin_for(0.5)  # let the diagnostics catch up with every message sent so far
+    before = rig.input_values()
+    assert rig.set_parameters(Parameter("publish_decimation", value=10))[0].successful
+    rig.stream(2.0)
+    rig.spin_for(0.5)
+    after = rig.input_values()
+    received = int(after["received"]) - int(before["received"])
+    published = int(after["published"]) - int(before["published"])
+    assert 8 * published <= received <= 12 * published  # one output per 10 inputs
+    results = rig.set_parameters(Parameter("publish_decimation", value=1),
+                                 Parameter("use_ekf", value=True),
+                                 Parameter("max_accel", value=100.0))
+    assert all(r.successful for r in results)
+    rig.stream(1.5)
+    rig.check_outputs()
+    assert rig.stop_node() == 0

@@ -1,0 +1,458 @@
+"""The node in-process over real DDS: attitude, bad input, time jumps, parameters, fast loop.
+
+Each test builds a fresh :class:`AttitudeEstimatorNode` in its own namespace plus a test node
+that publishes ``sensor_msgs/Imu`` and records the outputs. The estimator node's input is
+made reliable with a deep queue here so that no message is lost and counts are exact (the
+default best-effort input is exercised by ``test_node_process.py``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import spin_until
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import QuaternionStamped
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu
+
+from attitude_estimator import quaternion as quat
+from attitude_estimator.node import AttitudeEstimatorNode, FastLoop
+from attitude_estimator.node_parameters import parameter_declarations
+from attitude_estimator.ros_convention import nanoseconds_to_stamp
+
+ROOT = Path(__file__).resolve().parents[1]
+G = 9.81
+RATE_HZ = 200
+STEP_NS = 1_000_000_000 // RATE_HZ
+T0_NS = 1_000 * 1_000_000_000  # stamps start at 1000 s
+_counter = itertools.count()
+
+
+# ---------------------------------------------------------------------------- streams
+@dataclass(frozen=True)
+class Sample:
+    """One IMU message to send: stamp (ns), gyro (rad/s), accel (m/s²)."""
+
+    stamp_ns: int
+    gyro: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel: tuple[float, float, float] = (0.0, 0.0, G)
+    gyro_cov0: float = 0.0
+    frame_id: str = "imu_link"
+
+
+def imu_message(s: Sample) -> Imu:
+    msg = Imu()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = nanoseconds_to_stamp(s.stamp_ns)
+    msg.header.frame_id = s.frame_id
+    msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = s.gyro
+    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = s.accel
+    msg.angular_velocity_covariance[0] = s.gyro_cov0
+    return msg
+
+
+def still(start_ns: int, seconds: float, accel=(0.0, 0.0, G)) -> list[Sample]:
+    """Level and still: gyro 0, accel +g on z (ENU/FLU sensor)."""
+    n = round(seconds * RATE_HZ)
+    return [Sample(start_ns + i * STEP_NS, accel=accel) for i in range(n)]
+
+
+def roll_rotation(start_ns: int, seconds: float, rate: float) -> list[Sample]:
+    """Constant rate about sensor x from level: accel = R_x(θ)ᵀ (0, 0, g) = (0, g sinθ, g cosθ)."""
+    n = round(seconds * RATE_HZ)
+    out = []
+    for i in range(1, n + 1):
+        theta = rate * i / RATE_HZ
+        out.append(Sample(start_ns + (i - 1) * STEP_NS, gyro=(rate, 0.0, 0.0),
+                          accel=(0.0, G * math.sin(theta), G * math.cos(theta))))
+    return out
+
+
+def next_ns(samples: list[Sample]) -> int:
+    return samples[-1].stamp_ns + STEP_NS
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def xyzw_to_wxyz(q) -> np.ndarray:
+    return np.array([q.w, q.x, q.y, q.z])
+
+
+def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Rotation angle of a ⊗ b⁻¹, degrees."""
+    e = quat.multiply(a, quat.inverse(b))
+    return math.degrees(2.0 * math.acos(min(1.0, abs(float(e[0])))))
+
+
+def inclination_deg(q: np.ndarray) -> float:
+    """Angle between the sensor z axis rotated to the world and world up."""
+    x, y = q[1], q[2]
+    return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))
+
+
+def is_unit_finite(q) -> bool:
+    v = (q.x, q.y, q.z, q.w)
+    return all(math.isfinite(c) for c in v) and abs(sum(c * c for c in v) - 1.0) < 1e-6
+
+
+# ---------------------------------------------------------------------------- harness
+@dataclass
+class Harness:
+    """Estimator node + a test node (Imu publisher, attitude/imu/diagnostics recorders)."""
+
+    node: AttitudeEstimatorNode
+    peer: Node
+    executor: SingleThreadedExecutor
+    namespace: str
+    publisher: object
+    attitudes: list[QuaternionStamped] = field(default_factory=list)
+    imus: list[Imu] = field(default_factory=list)
+    diagnostics: list[DiagnosticArray] = field(default_factory=list)
+
+    def send(self, samples: Iterable[Sample]) -> None:
+        for s in samples:
+            self.publisher.publish(imu_message(s))
+
+    def wait_for(self, predicate, timeout: float = 15.0) -> bool:
+        return spin_until(self.executor, predicate, timeout)
+
+    def wait_processed(self, received: int, timeout: float = 15.0) -> None:
+        """Until the node has received ``received`` messages in total and the outputs of
+        those messages arrived (the attitude count stops lagging ``published``)."""
+        assert self.wait_for(lambda: self.node.counts["received"] >= received, timeout), (
+            f"node received {self.node.counts['received']} of {received}")
+        assert self.wait_for(
+            lambda: len(self.attitudes) >= self.node.counts["published"], timeout)
+
+    def set_parameters(self, *params: Parameter):
+        """Through the node's real set_parameters service; returns the results."""
+        client = self.peer.create_client(
+            SetParameters, f"{self.namespace}/attitude_estimator/set_parameters")
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(SetParameters.Request(
+            parameters=[p.to_parameter_msg() for p in params]))
+        assert self.wait_for(future.done, 10.0)
+        self.peer.destroy_client(client)
+        return future.result().results
+
+
+def make_harness(overrides: Iterable[Parameter] = (), reliable_input: bool = True,
+                 executor: SingleThreadedExecutor | None = None,
+                 add_node_to_executor: bool = True) -> Harness:
+    namespace = f"/t{next(_counter)}"
+    params = [Parameter("qos_reliability", value="reliable"),
+              Parameter("qos_depth", value=5000)] if reliable_input else []
+    node = AttitudeEstimatorNode(namespace=namespace,
+                                 parameter_overrides=params + list(overrides))
+    peer = Node(f"peer{next(_counter)}", namespace=namespace)
+    executor = executor or SingleThreadedExecutor()
+    if add_node_to_executor:
+        executor.add_node(node)
+    executor.add_node(peer)
+    qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE
+                     if reliable_input else ReliabilityPolicy.BEST_EFFORT)
+    h = Harness(node, peer, executor, namespace, peer.create_publisher(Imu, "imu/data_raw", qos))
+    out_qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    peer.create_subscription(QuaternionStamped, "attitude", h.attitudes.append, out_qos)
+    peer.create_subscription(Imu, "imu/data", h.imus.append, out_qos)
+    peer.create_subscription(DiagnosticArray, "/diagnostics", h.diagnostics.append, 50)
+    assert h.wait_for(lambda: h.publisher.get_subscription_count() >= 1
+                      and node.attitude_publisher.get_subscription_count() >= 1, 15.0)
+    return h
+
+
+@pytest.fixture
+def harness_factory(rclpy_context) -> Iterator:
+    made: list[Harness] = []
+
+    def factory(*args, **kwargs) -> Harness:
+        h = make_harness(*args, **kwargs)
+        made.append(h)
+        return h
+
+    yield factory
+    for h in made:
+        h.executor.shutdown()
+        h.node.destroy_node()
+        h.peer.destroy_node()
+
+
+# ---------------------------------------------------------------------------- tests
+def test_known_rotation_gives_the_right_attitude(harness_factory) -> None:
+    """Level → 90° about sensor x in 1 s → still: final attitude = 90° roll (ENU)."""
+    h = harness_factory()
+    a = still(T0_NS, 1.0)
+    b = roll_rotation(next_ns(a), 1.0, math.pi / 2)
+    c = still(next_ns(b), 1.0, accel=(0.0, G, 0.0))
+    stream = a + b + c
+    h.send(stream)
+    h.wait_processed(len(stream))
+    assert [stamp_ns(m) for m in h.attitudes] == [s.stamp_ns for s in stream]
+    assert all(m.header.frame_id == "imu_link" for m in h.attitudes)
+    assert all(is_unit_finite(m.quaternion) for m in h.attitudes)
+    expected = quat.from_axis_angle([1.0, 0.0, 0.0], math.pi / 2)
+    final = xyzw_to_wxyz(h.attitudes[-1].quaternion)
+    assert angle_between_deg(final, expected) < 1.0
+    assert inclination_deg(xyzw_to_wxyz(h.attitudes[len(a) - 1].quaternion)) < 0.5
+    counts = h.node.counts
+    assert counts["received"] == counts["published"] == len(stream)
+    assert counts["initialised"] == 1 and counts["rejected"] == 0
+
+
+def test_ned_world_frame_at_rest(harness_factory) -> None:
+    """world_frame=ned: a level, still FLU sensor is the ENU → NED rotation (x ↔ y, z flips)."""
+    h = harness_factory([Parameter("world_frame", value="ned")])
+    stream = still(T0_NS, 1.0)
+    h.send(stream)
+    h.wait_processed(len(stream))
+    ned_from_enu = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
+    assert angle_between_deg(xyzw_to_wxyz(h.attitudes[-1].quaternion), ned_from_enu) < 0.5
+
+
+BAD_INPUTS = {
+    "non_finite": [Sample(0, gyro=(math.nan, 0.0, 0.0)), Sample(0, accel=(0.0, math.inf, G)),
+                   Sample(0, accel=(-math.inf, 0.0, math.nan))],
+    "accel_zero": [Sample(0, accel=(0.0, 0.0, 0.0))],
+    "accel_range": [Sample(0, accel=(0.0, 0.0, 17 * G)), Sample(0, accel=(1e6, 0.0, 0.0))],
+    "rate_range": [Sample(0, gyro=(0.0, 0.0, 36.0)), Sample(0, gyro=(1e6, 1e6, 1e6))],
+    "no_gyro": [Sample(0, gyro_cov0=-1.0)],
+}
+
+
+def test_every_bad_input_is_rejected_and_counted(harness_factory) -> None:
+    h = harness_factory()
+    good = still(T0_NS, 0.5)
+    t = next_ns(good)
+    bad: list[Sample] = []
+    expected: dict[str, int] = {}
+    for reason, samples in BAD_INPUTS.items():
+        for s in samples:
+            bad.append(Sample(t, s.gyro, s.accel, s.gyro_cov0))
+            t += STEP_NS
+        expected[reason] = len(samples)
+    # stamp problems: zero stamp, a repeated stamp, a small backward step (< threshold)
+    bad.append(Sample(0))
+    bad.append(Sample(good[-1].stamp_ns))
+    bad.append(Sample(good[-1].stamp_ns - 10 * STEP_NS))
+    expected["zero_stamp"] = 1
+    expected["stale_stamp"] = 2
+    after = still(t, 0.5)
+    stream = good + bad + after
+    h.send(stream)
+    h.wait_processed(len(stream))
+    counts = h.node.counts
+    for reason, n in expected.items():
+        assert counts[reason] == n, (reason, counts)
+    assert counts["rejected"] == len(bad)
+    assert counts["published"] == len(good) + len(after)
+    assert {stamp_ns(m) for m in h.attitudes} == {s.stamp_ns for s in good + after}
+    assert all(is_unit_finite(m.quaternion) for m in h.attitudes)
+    assert inclination_deg(xyzw_to_wxyz(h.attitudes[-1].quaternion)) < 0.5
+    assert counts["reset"] == 0 and counts["gap"] == 0 and counts["initialised"] == 1
+
+
+def test_malformed_bytes_are_counted_not_fatal(harness_factory) -> None:
+    """Raw bytes that are no Imu (published raw on the topic) → 'malformed'."""
+    h = harness_factory()
+    h.publisher.publish(b"\x00\x01\x00\x00" + bytes(8))
+    good = still(T0_NS, 0.2)
+    h.send(good)
+    h.wait_processed(1 + len(good))
+    assert h.node.counts["malformed"] == 1
+    assert h.node.counts["published"] == len(good)
+
+
+def test_backward_time_jump_resets_and_gap_reinitialises(harness_factory) -> None:
+    h = harness_factory()
+    first = still(T0_NS, 0.5)
+    back = still(T0_NS - 5_000_000_000, 0.5)  # 5 s back (> time_jump_threshold 1 s)
+    gap = still(next_ns(back) + 2_000_000_000, 0.5)  # 2 s forward gap (> max_dt)
+    stream = first + back + gap
+    h.send(stream)
+    h.wait_processed(len(stream))
+    counts = h.node.counts
+    assert counts["reset"] == 1 and counts["gap"] == 1 and counts["initialised"] == 1
+    assert counts["published"] == len(stream)
+    assert [stamp_ns(m) for m in h.attitudes] == [s.stamp_ns for s in stream]
+
+
+def test_runtime_parameter_change_applies_and_invalid_is_refused(harness_factory) -> None:
+    h = harness_factory()
+    first = still(T0_NS, 0.5)
+    h.send(first)
+    h.wait_processed(len(first))
+
+    results = h.set_parameters(Parameter("frame_id", value="body_imu"),
+                               Parameter("publish_decimation", value=2),
+                               Parameter("use_ekf", value=False))
+    assert all(r.successful for r in results), results
+    assert h.node.estimator_parameters.use_ekf is False
+    assert h.node.get_parameter("use_ekf").value is False
+    second = still(next_ns(first), 0.5)
+    h.send(second)
+    h.wait_processed(len(first) + len(second))
+    new = h.attitudes[len(first):]
+    assert len(new) == len(second) // 2
+    assert all(m.header.frame_id == "body_imu" for m in new)
+    assert all(is_unit_finite(m.quaternion) for m in new)
+
+    for bad in (Parameter("integrator", value="rk4"), Parameter("max_dt", value=-1.0),
+                Parameter("world_frame", value="nwu"), Parameter("qos_depth", value=3),
+                Parameter("publish_decimation", value=0), Parameter("use_ekf", value="yes"),
+                Parameter("qos_reliability", value="reliable")):
+        before = h.node.get_parameter(bad.name).value
+        (result,) = h.set_parameters(bad)
+        assert not result.successful, bad.name
+        assert result.reason, bad.name
+        assert h.node.get_parameter(bad.name).value == before
+    assert h.node.estimator_parameters.integrator == "exponential"
+    assert h.node.estimator_parameters.max_dt > 0
+
+    (result,) = h.set_parameters(Parameter("integrator", value="first_order"))
+    assert result.successful
+    assert h.node.estimator_parameters.integrator == "first_order"
+    third = still(next_ns(second), 0.2)
+    h.send(third)
+    h.wait_processed(len(first) + len(second) + len(third))
+    assert inclination_deg(xyzw_to_wxyz(h.attitudes[-1].quaternion)) < 0.5
+
+
+def test_publish_imu_carries_the_filter_orientation(harness_factory) -> None:
+    h = harness_factory([Parameter("publish_imu", value=True)])
+    stream = roll_rotation(T0_NS, 0.5, 0.5)
+    h.send(stream)
+    h.wait_processed(len(stream))
+    assert h.wait_for(lambda: len(h.imus) == len(stream))
+    for imu, att, s in zip(h.imus, h.attitudes, stream, strict=True):
+        assert stamp_ns(imu) == stamp_ns(att) == s.stamp_ns
+        assert (imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w) == (
+            att.quaternion.x, att.quaternion.y, att.quaternion.z, att.quaternion.w)
+        assert (imu.angular_velocity.x, imu.linear_acceleration.y) == (s.gyro[0], s.accel[1])
+        cov = np.array(imu.orientation_covariance).reshape(3, 3)
+        assert np.all(np.isfinite(cov)) and np.allclose(cov, cov.T)
+        assert np.all(np.linalg.eigvalsh(cov) >= -1e-12) and cov.trace() > 0
+    # switched off at runtime: no more imu/data
+    (result,) = h.set_parameters(Parameter("publish_imu", value=False))
+    assert result.successful
+    more = still(next_ns(stream), 0.1)
+    h.send(more)
+    h.wait_processed(len(stream) + len(more))
+    assert len(h.imus) == len(stream)
+
+
+def test_diagnostics_report_counts_and_stale_input(harness_factory) -> None:
+    h = harness_factory([Parameter("diagnostics_period", value=0.2),
+                         Parameter("stale_input_timeout", value=0.3)])
+    good = still(T0_NS, 0.5)
+    stream = [*good, Sample(next_ns(good), gyro=(math.nan, 0.0, 0.0))]
+    h.send(stream)
+    h.wait_processed(len(stream))
+
+    def ours(kind: str) -> list[DiagnosticStatus]:
+        return [s for a in h.diagnostics for s in a.status
+                if s.name == f"attitude_estimator: {kind}" and s.hardware_id == "imu_link"]
+
+    def stale_warned() -> bool:
+        return any(s.level == DiagnosticStatus.WARN and "no IMU message" in s.message
+                   for s in ours("IMU input"))
+
+    assert h.wait_for(stale_warned, 10.0)
+    status = [s for s in ours("IMU input") if "no IMU message" in s.message][-1]
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["received"] == str(len(stream))
+    assert values["rejected: non_finite"] == "1"
+    assert values["used"] == str(len(stream) - 2)  # first sample initialises
+    filt = {kv.key: kv.value for kv in ours("filter")[-1].values}
+    assert filt["initialised"] == "True" and filt["use_ekf"] == "True"
+    assert float(filt["attitude std dev x [deg]"]) > 0.0
+    assert abs(float(filt["roll [deg]"])) < 0.5
+
+
+def test_plain_path_and_fast_loop_give_identical_outputs(harness_factory) -> None:
+    """The same stream through the executor callback path and FastLoop → identical /attitude."""
+    plain = harness_factory()
+    # the fast node runs alone under FastLoop; its recorder shares the plain executor
+    fast = harness_factory(executor=plain.executor, add_node_to_executor=False)
+    fast_executor = SingleThreadedExecutor()
+    fast_executor.add_node(fast.node)
+    loop = FastLoop(fast.node, fast_executor, period=0.05)
+    a = still(T0_NS, 0.5)
+    b = roll_rotation(next_ns(a), 0.5, 1.0)
+    bad = [Sample(next_ns(b), accel=(0.0, 0.0, 0.0)), Sample(next_ns(b), gyro=(math.inf, 0, 0))]
+    c = still(next_ns(b) - 3_000_000_000, 0.3, accel=(0.0, G * math.sin(0.5), G * math.cos(0.5)))
+    stream = a + b + bad + c
+    plain.send(stream)
+    fast.send(stream)
+
+    def both_done() -> bool:
+        loop.spin_once(0.005)
+        return (plain.node.counts["received"] == len(stream) == fast.node.counts["received"]
+                and len(plain.attitudes) == plain.node.counts["published"]
+                and len(fast.attitudes) == fast.node.counts["published"])
+
+    assert spin_until(plain.executor, both_done, 20.0)
+
+    def as_tuple(m: QuaternionStamped):
+        q = m.quaternion
+        return (stamp_ns(m), m.header.frame_id, q.x, q.y, q.z, q.w)
+
+    assert len(plain.attitudes) > len(a)
+    assert [as_tuple(m) for m in plain.attitudes] == [as_tuple(m) for m in fast.attitudes]
+    assert plain.node.counts == fast.node.counts
+    loop.destroy()
+    fast_executor.shutdown()
+
+
+def test_config_yaml_lists_every_parameter_with_its_default() -> None:
+    config = yaml.safe_load((ROOT / "config" / "attitude_estimator.yaml").read_text())
+    listed = config["/**"]["ros__parameters"]  # any node name / namespace
+    declared = {name: default for name, default, _ in parameter_declarations()}
+    assert set(listed) == set(declared)
+    for name, default in declared.items():
+        assert type(listed[name]) is type(default), name
+        assert listed[name] == pytest.approx(default, rel=1e-6) if isinstance(default, float) \
+            else listed[name] == default, name
+    text = (ROOT / "config" / "attitude_estimator.yaml").read_text()
+    for name in declared:  # every entry has a comment line above it
+        lines = text.splitlines()
+        i = next(k for k, line in enumerate(lines) if line.strip().startswith(f"{name}:"))
+        assert lines[i - 1].strip().startswith("#"), name
+
+
+def test_params_file_loads_and_descriptors_carry_ranges(rclpy_context, tmp_path) -> None:
+    """--params-file with the shipped YAML (one value changed) is applied at start-up."""
+    text = (ROOT / "config" / "attitude_estimator.yaml").read_text()
+    changed = tmp_path / "p.yaml"
+    changed.write_text(text.replace("publish_decimation: 1", "publish_decimation: 4"))
+    node = AttitudeEstimatorNode(
+        namespace=f"/t{next(_counter)}",
+        cli_args=["--ros-args", "--params-file", str(changed)])
+    try:
+        assert node.get_parameter("publish_decimation").value == 4
+        assert node.get_parameter("use_ekf").value is True
+        d = node.describe_parameter("max_rate")
+        assert d.floating_point_range[0].to_value == pytest.approx(200.0)
+        assert d.description and not d.read_only
+        assert node.describe_parameter("qos_depth").read_only
+        assert "exponential" in node.describe_parameter("integrator").additional_constraints
+    finally:
+        node.destroy_node()
+
+
+def test_invalid_initial_parameters_raise(rclpy_context) -> None:
+    with pytest.raises(ValueError, match="min_accel"):
+        AttitudeEstimatorNode(namespace=f"/t{next(_counter)}", parameter_overrides=[
+            Parameter("min_accel", value=45.0), Parameter("max_accel", value=40.0)])

@@ -1,0 +1,221 @@
+"""The installed console script ``attitude_estimator`` as a separate process, over real DDS.
+
+Black-box: the test only publishes ``sensor_msgs/Imu`` (best effort, as an IMU driver does)
+and reads ``/attitude``; the process runs :func:`attitude_estimator.node.main` (the fast loop).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import spin_until
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+from test_node import (
+    STEP_NS,
+    T0_NS,
+    Sample,
+    imu_message,
+    inclination_deg,
+    is_unit_finite,
+    stamp_ns,
+    xyzw_to_wxyz,
+)
+
+from attitude_estimator import quaternion as quat
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = Path(sys.executable).parent / "attitude_estimator"
+G = 9.81
+_counter = itertools.count()
+
+
+def test_console_script_is_installed() -> None:
+    assert SCRIPT.exists(), f"{SCRIPT} missing: run scripts/setup (pip install -e .)"
+
+
+class EstimatorProcess:
+    """``attitude_estimator [args]`` in a subprocess with its output in files."""
+
+    def __init__(self, args: list[str], log_dir: Path) -> None:
+        self.stdout_path = log_dir / "stdout.txt"
+        self.stderr_path = log_dir / "stderr.txt"
+        with open(self.stdout_path, "wb") as out, open(self.stderr_path, "wb") as err:
+            self.proc = subprocess.Popen([str(SCRIPT), *args], stdout=out, stderr=err,
+                                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise
+
+    @property
+    def stderr(self) -> str:
+        return self.stderr_path.read_text(errors="replace")
+
+
+class Peer:
+    """Test-side node: best-effort Imu publisher + /attitude and /diagnostics recorders."""
+
+    def __init__(self, namespace: str = "") -> None:
+        self.node = Node(f"process_peer{next(_counter)}", namespace=namespace or "/")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
+                         history=qos_profile_sensor_data.history)
+        self.publisher = self.node.create_publisher(Imu, "imu/data_raw", qos)
+        self.attitudes: list[QuaternionStamped] = []
+        self.diagnostics: list[DiagnosticArray] = []
+        out_qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(QuaternionStamped, "attitude", self.attitudes.append,
+                                      out_qos)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append,
+                                      100)
+
+    def wait_for_estimator(self, namespace: str, process: EstimatorProcess) -> None:
+        """Until the process's node is on the graph and both topics are matched."""
+        def ready() -> bool:
+            assert process.proc.poll() is None, process.stderr
+            names = self.node.get_node_names_and_namespaces()
+            return (("attitude_estimator", namespace or "/") in names
+                    and self.publisher.get_subscription_count() >= 1
+                    and self.node.count_publishers(self.node.resolve_topic_name("attitude")) >= 1)
+        assert spin_until(self.executor, ready, 30.0), "estimator never showed up on the graph"
+
+    def send_paced(self, samples: list[Sample], rate_hz: float) -> None:
+        """Publish at ``rate_hz`` (wall clock), spinning the executor in between."""
+        period = 1.0 / rate_hz
+        deadline = time.monotonic()
+        for s in samples:
+            self.publisher.publish(imu_message(s))
+            deadline += period
+            while (left := deadline - time.monotonic()) > 0:
+                self.executor.spin_once(timeout_sec=left)
+
+    def wait_for_stamp(self, stamp: int, timeout: float = 10.0) -> bool:
+        return spin_until(self.executor,
+                          lambda: any(stamp_ns(m) == stamp for m in self.attitudes[-50:]),
+                          timeout)
+
+    def destroy(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def run_estimator(rclpy_context, tmp_path) -> Iterator:
+    started: list[tuple[EstimatorProcess, Peer]] = []
+
+    def start(args: list[str], namespace: str = "") -> tuple[EstimatorProcess, Peer]:
+        process = EstimatorProcess(args, tmp_path)
+        peer = Peer(namespace)
+        started.append((process, peer))
+        peer.wait_for_estimator(namespace, process)
+        return process, peer
+
+    yield start
+    for process, peer in started:
+        if process.proc.poll() is None:
+            process.proc.kill()
+            process.proc.wait()
+        peer.destroy()
+
+
+def grid(start_ns: int, seconds: float, rate_hz: int = 200, **kwargs) -> list[Sample]:
+    step = 1_000_000_000 // rate_hz
+    return [Sample(start_ns + i * step, **kwargs) for i in range(round(seconds * rate_hz))]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_console_script_on_graph_processes_stream_and_exits_0(run_estimator, sig) -> None:
+    namespace = f"/proc{next(_counter)}"
+    process, peer = run_estimator(["--ros-args", "-r", f"__ns:={namespace}"], namespace)
+    stream = grid(T0_NS, 1.0)
+    peer.send_paced(stream, 200)
+    assert peer.wait_for_stamp(stream[-1].stamp_ns)
+    assert len(peer.attitudes) >= 0.95 * len(stream)
+    assert all(is_unit_finite(m.quaternion) for m in peer.attitudes)
+    assert spin_until(peer.executor, lambda: any(
+        s.name == "attitude_estimator: IMU input" and s.hardware_id == "imu_link"
+        for a in peer.diagnostics for s in a.status), 5.0)
+    assert process.stop(sig) == 0, process.stderr
+    assert "Traceback" not in process.stderr, process.stderr
+
+
+def test_invalid_parameters_exit_1_with_reason(tmp_path) -> None:
+    process = EstimatorProcess(
+        ["--ros-args", "-p", "min_accel:=45.0", "-p", "max_accel:=40.0"], tmp_path)
+    assert process.proc.wait(30) == 1
+    assert "min_accel" in process.stderr and "Traceback" not in process.stderr
+
+
+def test_black_box_turn_then_garbage_then_recovery(run_estimator) -> None:
+    """The issue's acceptance scenario, with the console script started without arguments."""
+    process, peer = run_estimator([])
+    still1 = grid(T0_NS, 2.0)
+    turn = grid(still1[-1].stamp_ns + STEP_NS, 2.0, gyro=(0.0, 0.0, math.radians(45.0)))
+    still2 = grid(turn[-1].stamp_ns + STEP_NS, 1.0)
+    phase1 = still1 + turn + still2
+    peer.send_paced(phase1, 200)
+    assert peer.wait_for_stamp(phase1[-1].stamp_ns)
+
+    inputs = {s.stamp_ns for s in phase1}
+    by_stamp = {stamp_ns(m): m for m in peer.attitudes}
+    assert len(set(by_stamp) & inputs) >= 0.95 * len(phase1)
+    assert set(by_stamp) <= inputs  # every output carries an input's stamp
+    assert all(is_unit_finite(m.quaternion) for m in peer.attitudes)
+    start = xyzw_to_wxyz(by_stamp[max(t for t in by_stamp if t <= still1[-1].stamp_ns)]
+                         .quaternion)
+    end = xyzw_to_wxyz(by_stamp[phase1[-1].stamp_ns].quaternion)
+    world_rotation = quat.multiply(end, quat.inverse(start))  # q_end ⊗ q_start⁻¹
+    rotation_vector = quat.to_rotation_vector(world_rotation)
+    error = np.degrees(np.linalg.norm(rotation_vector - [0.0, 0.0, math.pi / 2]))
+    assert error < 1.0, (np.degrees(rotation_vector), error)
+    assert inclination_deg(end) < 0.5
+
+    t = phase1[-1].stamp_ns + STEP_NS
+    burst: list[Sample] = []
+    kinds = [
+        {"gyro": (math.nan, 0.0, 0.0)}, {"accel": (0.0, math.inf, G)},
+        {"accel": (0.0, 0.0, 0.0)}, {"stale": True},
+        {"gyro": (1e6, 1e6, 1e6), "accel": (1e6, 1e6, 1e6)},
+    ]
+    for kind in kinds:
+        for _ in range(20):
+            if kind.get("stale"):
+                burst.append(Sample(t - 5_000_000_000))
+            else:
+                burst.append(Sample(t, **kind))
+            t += STEP_NS
+    peer.send_paced(burst, 1000)
+    clean = grid(t, 3.0)
+    peer.send_paced(clean, 200)
+    assert peer.wait_for_stamp(clean[-1].stamp_ns), "no output after the garbage burst"
+    assert process.proc.poll() is None, process.stderr
+    assert all(is_unit_finite(m.quaternion) for m in peer.attitudes)
+    all_inputs = inputs | {s.stamp_ns for s in burst} | {s.stamp_ns for s in clean}
+    assert {stamp_ns(m) for m in peer.attitudes} <= all_inputs
+    final = xyzw_to_wxyz(peer.attitudes[-1].quaternion)
+    assert stamp_ns(peer.attitudes[-1]) == clean[-1].stamp_ns
+    assert inclination_deg(final) < 1.0
+    assert process.stop(signal.SIGINT) == 0, process.stderr
+    assert "Traceback" not in process.stderr

@@ -1,0 +1,212 @@
+"""Bundled bags replayed over real DDS into the real node, in-process (no launch).
+
+The node (:class:`AttitudeEstimatorNode`, default parameters: best-effort input) and a
+collector of ``/attitude`` spin in an executor thread; :func:`replay.play` publishes the bag
+from the test thread. The live outputs must equal the offline batch (``estimate_batch`` on
+``bagio.load_bag``) sample for sample, and score the same as ``evaluate``.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import QuaternionStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+
+from attitude_estimator import evaluate, metrics, record, replay
+from attitude_estimator.bagio import load_bag
+from attitude_estimator.estimator import estimate_batch
+from attitude_estimator.node import AttitudeEstimatorNode
+from attitude_estimator.ros_convention import quaternion_from_ros
+
+ROOT = Path(__file__).resolve().parents[1]
+BAGS = ROOT / "bags"
+REPLAY_RATE = 4.0  # × real time
+INPUT_QUEUE_DEPTH = 100_000  # the node's best-effort input queue: no overflow while it catches up
+TIMEOUT = 30.0
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = TIMEOUT) -> bool:
+    """Poll ``predicate`` (DDS work happens in the executor thread) until true or timeout."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return predicate()
+        time.sleep(0.005)
+    return True
+
+
+class Live:
+    """Node + ``/attitude`` collector spinning in a thread, and a player node."""
+
+    def __init__(self) -> None:
+        # default best-effort input, but a queue deep enough for the executor to catch up
+        self.node = AttitudeEstimatorNode(
+            parameter_overrides=[Parameter("qos_depth", value=INPUT_QUEUE_DEPTH)])
+        self.collector = Node("replay_test_collector")
+        self.raw: list[bytes] = []
+        self.collector.create_subscription(
+            QuaternionStamped, "/attitude", self.raw.append,
+            QoSProfile(depth=200_000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        self.player = Node("replay_test_player")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.collector)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+        assert wait_for(lambda: self.node.attitude_publisher.get_subscription_count() >= 1
+                        and self.collector.count_publishers("/attitude") >= 1)
+
+    def play(self, bag: Path, **kwargs: object) -> replay.PlaybackSummary:
+        return replay.play(bag, self.player, rate=REPLAY_RATE, delay=0.0,
+                           ready=lambda: self.node.count_publishers("/imu/data_raw") >= 1,
+                           **kwargs)
+
+    def outputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps ns (M,), quaternions w, x, y, z (M, 4)) received on /attitude."""
+        msgs = [deserialize_message(b, QuaternionStamped) for b in list(self.raw)]
+        ns = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                       for m in msgs], dtype=np.int64)
+        q = np.array([quaternion_from_ros((m.quaternion.x, m.quaternion.y, m.quaternion.z,
+                                           m.quaternion.w)) for m in msgs]).reshape(-1, 4)
+        return ns, q
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.thread.join(timeout=10)
+        for node in (self.node, self.collector, self.player):
+            node.destroy_node()
+
+
+@pytest.fixture
+def live(rclpy_context: object) -> Live:
+    session = Live()
+    yield session
+    session.close()
+
+
+BUNDLED = ["px4_sample_log_small", "px4_sample_appended_multiple", "broad_09_breaks_clip"]
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_live_replay_equals_offline_batch_and_evaluate(live: Live, name: str) -> None:
+    bag = BAGS / name
+    rec = load_bag(bag)
+    params = live.node.estimator_parameters
+    offline = estimate_batch(rec.stamps, rec.gyro, rec.accel, params)
+    accepted = np.array([o.accepted for o in offline.outcomes])
+    assert accepted.all(), "bundled bags hold only valid samples"
+
+    summary = live.play(bag)
+    assert summary.loops == 1 and summary.published["/imu/data_raw"] == len(rec)
+    wait_for(lambda: len(live.raw) >= len(rec))
+    counts = live.node.counts
+    assert counts["received"] == len(rec), counts  # nothing lost on the way in
+    assert counts["invalid_output"] == 0
+    ns, q = live.outputs()
+    assert len(ns) == len(rec)  # every IMU message produced an output
+    np.testing.assert_array_equal(ns, rec.extra["stamps_ns"])
+    max_diff = float(np.max(np.abs(q - offline.quaternions)))
+    print(f"{name}: {len(ns)} outputs, live vs offline max |Δq| = {max_diff:.3g}")
+    assert max_diff <= 1e-9
+
+    live_scores = metrics.evaluate_trial(q, rec)
+    offline_result = evaluate.evaluate_recording(rec, params, [])
+    assert live_scores.scored_samples == offline_result.scores.scored_samples > 0
+    assert live_scores.inclination_rmse_deg == pytest.approx(
+        offline_result.scores.inclination_rmse_deg, abs=1e-9)
+    if rec.kind == "px4":
+        assert live_scores.roll_rms_deg == pytest.approx(offline_result.scores.roll_rms_deg,
+                                                         abs=1e-9)
+        print(f"{name}: roll / pitch RMS vs EKF2 {live_scores.roll_rms_deg:.3f} / "
+              f"{live_scores.pitch_rms_deg:.3f} deg")
+
+
+def test_loop_replay_resets_once_per_restart(live: Live) -> None:
+    bag = BAGS / "px4_sample_log_small"
+    n = len(load_bag(bag))
+    passes = 3
+    summary = live.play(bag, loops=passes, topics=["/imu/data_raw"])
+    assert summary.loops == passes and summary.published == {"/imu/data_raw": passes * n}
+    wait_for(lambda: len(live.raw) >= passes * n)
+    counts = live.node.counts
+    assert counts["received"] == passes * n
+    assert counts["reset"] == passes - 1  # one backward jump per restart, same stamps
+    assert counts["invalid_output"] == 0
+    ns, q = live.outputs()
+    assert len(ns) == passes * n
+    assert np.all(np.isfinite(q))
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
+    np.testing.assert_array_equal(ns[:n], ns[n:2 * n])  # the same stamps again
+
+
+def test_start_and_duration_select_a_window(live: Live) -> None:
+    bag = BAGS / "px4_sample_log_small"
+    ns = load_bag(bag).extra["stamps_ns"]
+    lo = ns[0] + 2_000_000_000
+    expected = int(np.sum((ns >= lo) & (ns < lo + 1_000_000_000)))
+    summary = live.play(bag, start=2.0, duration=1.0)
+    assert summary.published["/imu/data_raw"] == expected > 150
+    wait_for(lambda: len(live.raw) >= expected)
+    out_ns, _ = live.outputs()
+    assert out_ns[0] >= lo and len(out_ns) == expected
+
+
+def test_replay_cli_and_recorder_in_subprocesses(live: Live, tmp_path: Path) -> None:
+    """`python -m ...replay` and `...record` as a user runs them, against the in-process node."""
+    bag = BAGS / "px4_sample_appended_multiple"
+    n = len(load_bag(bag))
+    csv_path = tmp_path / "attitude.csv"
+    recorder = subprocess.Popen(
+        [sys.executable, "-m", "attitude_estimator.record", str(csv_path), "--count", str(n),
+         "--wait-timeout", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(lambda: live.node.attitude_publisher.get_subscription_count() >= 2)
+        player = subprocess.run(
+            [sys.executable, "-m", "attitude_estimator.replay", str(bag), "--rate", "4",
+             "--wait-timeout", "30"], capture_output=True, text=True, timeout=120)
+        assert player.returncode == 0, player.stderr
+        _, err = recorder.communicate(timeout=60)
+    finally:
+        recorder.kill()
+    assert recorder.returncode == 0, err
+    ns, q = record.read_csv(csv_path)
+    live_ns, live_q = live.outputs()
+    assert len(ns) == n
+    np.testing.assert_array_equal(ns, live_ns)
+    np.testing.assert_array_equal(q, live_q)  # CSV round-trips the floats exactly
+    text = record.summarise(csv_path, bag)
+    assert "100.0 % covered" in text and "PX4 EKF2" in text
+
+
+def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -> None:
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    src = next((BAGS / "px4_sample_log_small").glob("*.mcap"))
+    (cut / "metadata.yaml").write_text((BAGS / "px4_sample_log_small/metadata.yaml").read_text())
+    (cut / src.name).write_bytes(src.read_bytes()[:4000])
+    cases = [
+        ([str(tmp_path / "missing")], "no such bag"),
+        ([str(cut)], "truncated"),
+        ([str(BAGS / "px4_sample_log_small"), "--topics", "/nope"], "no topic /nope"),
+        ([str(BAGS / "px4_sample_log_small"), "--wait-timeout", "0.5",
+          "--topics", "/ground_truth/attitude"], "no subscriber"),
+    ]
+    for args, text in cases:
+        result = subprocess.run([sys.executable, "-m", "attitude_estimator.replay", *args],
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 1, (args, result.stderr)
+        assert "Traceback" not in result.stderr
+        assert text in result.stderr
+        assert result.stderr.strip().startswith("replay: error:")
