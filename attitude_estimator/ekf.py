@@ -14,8 +14,12 @@ Measurements:
 
 * gravity direction: the horizontal components of the normalised, world-frame low-pass filtered
   accelerometer, ``H = [[0, −1, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]`` (``ĝ ≈ z + z × δθ``), noise
-  ``σ_dir² / T`` (times ``rest_gravity_noise_factor²`` at rest); skipped when the interval's
-  RMS of ``(|a| − g)/g`` exceeds ``gate_accel_deviation``; soft-gated by Mahalanobis distance;
+  ``σ_dir² / T``; skipped when the interval's RMS of ``(|a| − g)/g`` exceeds
+  ``gate_accel_deviation``; soft-gated: above ``innovation_gate`` (Mahalanobis distance) the
+  noise is inflated by ``d²/gate²``. The low-pass content is a weighted mean of past errors
+  ``δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb`` (``S = ∫R dt``), so the measurement model includes
+  the lag: ``h = H_θ (δθ + Λ₂ δb)`` with ``Λ_i = S − LP_i[S]`` kept recursively at the
+  correction rate; after the update each low-pass stage is rotated by ``δθ + Λ_i δb``;
 * gyro bias at rest: the interval's mean rate, ``H = [0, I]``, noise ``σ_g²/T + σ_rest²``.
 
 Kalman algebra: filterpy. Measured on this machine (CPython 3.11, numpy 2.4, 6 states, 2
@@ -59,15 +63,13 @@ class GravityEkf:
         self.params = p
         self._qg = p.gyro_noise_density ** 2
         self._qb = p.gyro_bias_random_walk ** 2
-        self._qs = p.gyro_scale_noise ** 2
-        self._rr = p.gravity_rotation_noise ** 2
         self._kf = KalmanFilter(dim_x=6, dim_z=2)
         self._kf.H = _H_GRAVITY.copy()
         self._zero_x = np.zeros((6, 1))
         self.reset()
 
     def reset(self) -> None:
-        """Prior: tilt ``init_tilt_sigma``, heading unknown (π), bias ``gyro_bias_initial_sigma``."""
+        """Prior: tilt ``init_tilt_sigma``, heading unknown (σ = π), bias from the parameters."""
         sb = self.params.gyro_bias_initial_sigma
         self.P = np.diag([0.0, 0.0, 0.0, sb * sb, sb * sb, sb * sb])
         self.initialise(keep_bias=True)
@@ -88,19 +90,24 @@ class GravityEkf:
         self.gating_active = False
         self._rest_time = 0.0
         self._rest_ref: tuple[float, ...] | None = None
+        # lag of the low-pass stages: Λ_i = S(t) − LP_i[S](t), S = ∫R dt (see correct())
+        self._lag1 = np.zeros((3, 3))
+        self._lag2 = np.zeros((3, 3))
+        self._n_corr = 0
         self._time = 0.0
 
     # ------------------------------------------------------------------ propagation
-    def _transition(self, acc: tuple[float, ...]) -> tuple[NDArray, NDArray]:
+    def _transition(self, acc: tuple[float, ...]) -> tuple[NDArray, NDArray, NDArray]:
         T = acc[0]
         F = np.eye(6)
-        F[:3, 3:] = -transition_matrix(acc)
+        M = transition_matrix(acc)
+        F[:3, 3:] = -M
         Q = np.diag([self._qg * T] * 3 + [self._qb * T] * 3)
-        return F, Q
+        return F, Q, M
 
     def propagate(self, acc: tuple[float, ...]) -> None:
         """Covariance only (gyro-only mode): ``P ← F P Fᵀ + Q``."""
-        F, Q = self._transition(acc)
+        F, Q, _ = self._transition(acc)
         self.P = F @ self.P @ F.T + Q
 
     def attitude_covariance(self, acc: tuple[float, ...]) -> NDArray[np.float64]:
@@ -165,7 +172,7 @@ class GravityEkf:
         return (mgx, mgy, mgz) if self.at_rest else None
 
     def correct(self, acc: tuple[float, ...], mot: tuple, gravity_lp: tuple[float, float, float],
-                bias: tuple[float, float, float]):
+                bias: tuple[float, float, float], hold: bool = False):
         """Predict over the interval, fuse gravity (and rest bias), return (δθ, new bias).
 
         Returns ``(None, None)`` if nothing was fused (the covariance is still propagated).
@@ -174,33 +181,43 @@ class GravityEkf:
         T = acc[0]
         self._time += T
         kf = self._kf
-        F, Q = self._transition(acc)
-        if self._qs > 0.0:
-            Q[:3, :3] += np.eye(3) * (self._qs * mot[4] * T / mot[0])
+        F, Q, M = self._transition(acc)
         kf.x = self._zero_x.copy()
         kf.P = self.P
         kf.F = F
         kf.Q = Q
         kf.predict()
         fused = False
+        # ---- lag of the low-pass: its content is a weighted mean of past attitude errors,
+        # δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb, so LP_i ≈ δθ + Λ_i δb with Λ_i = S − LP_i[S];
+        # recursively (correction rate): Λ1 ← (1−k)(Λ1 + M), Λ2 ← (1−k)(Λ2 + M) + k Λ1.
+        self._n_corr += 1
+        k = min(1.0, 2.0 * T / p.accel_lowpass_tau) if p.accel_lowpass_tau > 0 else 1.0
+        averaging = self._time <= p.init_time and 1.0 / self._n_corr > k
+        if averaging:
+            k = 1.0 / self._n_corr
+        lag1 = self._lag1 = (1.0 - k) * (self._lag1 + M)
+        lag2 = self._lag2 = lag1.copy() if averaging else (1.0 - k) * (self._lag2 + M) + k * lag1
         rest_rate = self._detect_rest(T, mot)
         # ---- gravity direction (skipped when |a| is far from g over the interval)
         m_rms = math.sqrt(mot[9] / mot[0]) / p.gravity
         gx, gy, gz = gravity_lp
         gn = math.sqrt(gx * gx + gy * gy + gz * gz)
-        self.gating_active = m_rms > p.gate_accel_deviation or gn <= 0.0
+        self.gating_active = hold or m_rms > p.gate_accel_deviation or gn <= 0.0
         if not self.gating_active:
             zx, zy = gx / gn, gy / gn
-            r = (p.gravity_direction_noise ** 2 + self._rr * mot[4] / mot[0]) / T
-            if rest_rate is not None:
-                r *= p.rest_gravity_noise_factor ** 2
-            P = kf.P
-            s00, s01, s11 = P[1, 1] + r, -P[1, 0], P[0, 0] + r
+            r = p.gravity_direction_noise ** 2 / T
+            H = np.empty((2, 6))
+            H[:, :3] = _H_GRAVITY[:, :3]
+            H[0, 3:] = -lag2[1]
+            H[1, 3:] = lag2[0]
+            S = H @ kf.P @ H.T
+            s00, s01, s11 = S[0, 0] + r, S[0, 1], S[1, 1] + r
             d2 = (s11 * zx * zx - 2.0 * s01 * zx * zy + s00 * zy * zy) / (s00 * s11 - s01 * s01)
             gate2 = p.innovation_gate ** 2
             if d2 > gate2:  # soft gate: inflate the noise so the innovation sits at the gate
                 r *= d2 / gate2
-            kf.update(np.array([[zx], [zy]]), R=np.eye(2) * r)
+            kf.update(np.array([[zx], [zy]]), R=np.eye(2) * r, H=H)
             fused = True
         x = kf.x.reshape(6)
         P = kf.P
@@ -217,4 +234,7 @@ class GravityEkf:
         bmax = p.gyro_bias_max
         new_bias = tuple(min(bmax, max(-bmax, b + float(d)))
                          for b, d in zip(bias, x[3:], strict=True))
-        return (float(x[0]), float(x[1]), float(x[2])), new_bias
+        dtheta, dbias = x[:3], x[3:]
+        c1 = dtheta + lag1 @ dbias
+        c2 = dtheta + lag2 @ dbias
+        return (tuple(dtheta.tolist()), tuple(c1.tolist()), tuple(c2.tolist())), new_bias

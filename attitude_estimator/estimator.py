@@ -15,22 +15,27 @@ Gravity measurement (VQF's almost-inertial low-pass)
 ----------------------------------------------------
 Each accelerometer sample is rotated into the world frame with the current gyro-propagated
 orientation and low-pass filtered there (two cascaded first-order stages, time constant
-``accel_lowpass_tau / 2`` each). Linear accelerations that average out over ``τ`` cancel, while
-gravity stays put. Every correction the filter's corrections rotate the low-pass state along
-with ``q``, exactly as VQF's ``q_acc ⊗ LP(q_gyr ⊗ a)``. The measurement is the horizontal part
-``(ĝ_x, ĝ_y)`` of the normalised filtered vector; linearised, ``ĝ ≈ z + z × δθ`` so
-``H = [[0, −1, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]`` and the predicted measurement is 0.
-Its noise ``(σ_dir² + (k_m · motion)²) / T`` grows with the averaged accelerometer-norm
-deviation (motion-adaptive); a correction is skipped when the interval's mean deviation exceeds
-``gate_accel_deviation``, and softened (noise inflated to stay at the gate) when the innovation's
-Mahalanobis distance exceeds ``innovation_gate``.
+``accel_lowpass_tau / 2`` each; a running mean during ``init_time`` after (re)initialisation).
+Linear accelerations that average out over ``τ`` cancel, while gravity stays put. The filter's
+corrections rotate the low-pass states along with ``q`` (as VQF's ``q_acc ⊗ LP(q_gyr ⊗ a)``).
+The measurement is the horizontal part of the normalised filtered vector; its content is a
+weighted mean of past attitude errors, modelled as ``δθ + Λ δb`` (see :mod:`.ekf`).
 
-Rest detection
---------------
-Per correction interval the mean and spread of gyro and accelerometer are compared with slow
-(0.5 s) references; when all stay under ``rest_rate_threshold`` / ``rest_accel_threshold`` for
-``rest_min_time``, the interval's mean rate is fused as a direct bias measurement
-(``H = [0, I]``, noise ``σ_g²/T + rest_rate_sigma²``).
+Shocks and sustained accelerations: a sample with ``||a| − g| > shock_threshold`` opens an
+episode; its shock samples also drive a copy of the low-pass while the velocity change
+``v = ∫(a_w − ĝ₀) dt`` is integrated. Motion that averages out (handheld shaking, taps) brings
+``v`` back and the samples stay in; if ``|v|`` is still above ``shock_max_velocity`` 0.25 s
+after the last shock sample, the episode was a sustained acceleration and the copy's response is
+subtracted from the measurement until it has decayed. Corrections are skipped while ``|v|`` is
+that large or the interval's RMS ``|a|`` deviation exceeds ``gate_accel_deviation``, and
+soft-gated by the innovation's Mahalanobis distance (:mod:`.ekf`).
+
+Latency: the reported orientation is ``q ⊗ exp(½ (ω − b) τ_lat)``, the state predicted by the
+gyro latency ``gyro_latency`` (sensor filter delay; BROAD's IMU lags its optical reference by
+2–3 ms in every trial). The internal state and the covariance are not shifted.
+
+Rest detection (:mod:`.ekf`) fuses the gyro mean as a direct bias measurement when the rate and
+specific force have been steady for ``rest_min_time``.
 
 Speed
 -----
@@ -53,6 +58,8 @@ from .ekf import GravityEkf
 from .parameters import EstimatorParameters
 
 _SQRT_HALF = math.sqrt(0.5)
+_SHOCK_QUIET = 0.25  # s without shock samples before a shock episode is judged
+_BATCH_CHUNK = 1 << 16  # samples per chunk of estimate_batch
 _ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
@@ -108,8 +115,8 @@ class AttitudeEstimator:
         self._init_time = p.init_time
         self._shock = p.shock_threshold * p.gravity
         self._shock_v2 = p.shock_max_velocity ** 2
+        self._settle_v2 = self._shock_v2 / 16.0
         self._g = p.gravity
-        self._inv_g = 1.0 / p.gravity
         self._corr_interval = 1.0 / p.correction_rate
         self._inv_tau_stage = 2.0 / p.accel_lowpass_tau if p.accel_lowpass_tau > 0 else 1e300
         self._filter = GravityEkf(p)
@@ -132,8 +139,12 @@ class AttitudeEstimator:
         self._lp = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._lp_n = 1.0
         self._since_init = 0.0
-        self._shock_lp: tuple[float, ...] | None = None
+        self._episode_lp: tuple[float, ...] | None = None
+        self._rejected_lp: tuple[float, ...] | None = None
         self._shock_dv = (0.0, 0.0, 0.0)
+        self._shock_quiet = 0.0
+        self._shock_ref = (0.0, 0.0, 0.0)
+        self._shock_hold = False
         self._in_shock = False
 
     def _clear_interval(self) -> None:
@@ -155,8 +166,12 @@ class AttitudeEstimator:
         self._lp = (0.0, 0.0, anorm, 0.0, 0.0, anorm)
         self._lp_n = 1.0
         self._since_init = 0.0
-        self._shock_lp: tuple[float, ...] | None = None
+        self._episode_lp: tuple[float, ...] | None = None
+        self._rejected_lp: tuple[float, ...] | None = None
         self._shock_dv = (0.0, 0.0, 0.0)
+        self._shock_quiet = 0.0
+        self._shock_ref = (0.0, 0.0, 0.0)
+        self._shock_hold = False
         self._in_shock = False
         self._clear_interval()
         self.at_rest = False
@@ -278,11 +293,11 @@ class AttitudeEstimator:
             self._out = self._q
 
         # ---- covariance-transition accumulators: T and Σ q_i q_j Δt (M = Σ R(q) Δt)
-        T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = self._acc
+        span, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = self._acc
         dx = qx * dt
         dy = qy * dt
         dz = qz * dt
-        T += dt
+        span += dt
         sxx += qx * dx
         syy += qy * dy
         szz += qz * dz
@@ -292,10 +307,10 @@ class AttitudeEstimator:
         swx += qw * dx
         swy += qw * dy
         swz += qw * dz
-        self._acc = (T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz)
+        self._acc = (span, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz)
         self._since_init += dt
         if not self._ekf:
-            if T >= self._corr_interval:
+            if span >= self._corr_interval:
                 self._filter.propagate(self._acc)
                 self._acc = (0.0,) * 10
             counts["used"] += 1
@@ -316,9 +331,6 @@ class AttitudeEstimator:
 
         # ---- two-stage low-pass in the world frame (running mean right after init)
         l1x, l1y, l1z, l2x, l2y, l2z = self._lp
-        ex = awx - l2x  # deviation from the filtered gravity (used by the shock filter)
-        ey = awy - l2y
-        ez = awz - l2z
         k = dt * self._inv_tau_stage
         averaging = False
         if self._since_init < self._init_time:
@@ -340,30 +352,56 @@ class AttitudeEstimator:
             l2z += k * (l1z - l2z)
         self._lp = (l1x, l1y, l1z, l2x, l2y, l2z)
 
-        # ---- shock rejection: samples with ||a| − g| > shock_threshold also drive a copy of
-        # the low-pass (the "shock response"); when the episode ends with a large velocity
-        # change (sustained acceleration, not motion that averages out) that response is
-        # subtracted from the measurement until it has decayed, otherwise it is dropped.
-        if dev > self._shock or dev < -self._shock:
+        # ---- shock rejection: a sample with ||a| − g| > shock_threshold opens an episode. Its
+        # shock samples also drive a copy of the low-pass (the episode's response) while the
+        # velocity change v = ∫(a_w − ĝ) dt is tracked over all samples. Motion that averages
+        # out brings v back (|v| < ¼ shock_max_velocity): the episode closes, its samples stay
+        # in. Still |v| > shock_max_velocity after _SHOCK_QUIET s without shock samples: a
+        # sustained acceleration, its response joins the rejected one (subtracted from the
+        # measurement until it has decayed like the low-pass). Corrections wait while
+        # |v| > shock_max_velocity. Episodes in between close and keep their samples.
+        shock = dev > self._shock or dev < -self._shock
+        if shock or self._in_shock:
             if not self._in_shock:
                 self._in_shock = True
                 self._shock_dv = (0.0, 0.0, 0.0)
+                self._shock_quiet = 0.0
+                self._shock_ref = (l2x, l2y, l2z)  # gravity before the episode
+            rx, ry, rz = self._shock_ref
+            ex = awx - rx
+            ey = awy - ry
+            ez = awz - rz
             vx, vy, vz = self._shock_dv
-            self._shock_dv = (vx + ex * dt, vy + ey * dt, vz + ez * dt)
-            self._shock_lp = _low_pass2(self._shock_lp, k, averaging, ex, ey, ez)
-        elif self._shock_lp is not None:
-            if self._in_shock:
-                self._in_shock = False
-                vx, vy, vz = self._shock_dv
-                if vx * vx + vy * vy + vz * vz < self._shock_v2:
-                    self._shock_lp = None
-            if self._shock_lp is not None:
-                d = self._shock_lp = _low_pass2(self._shock_lp, k, averaging, 0.0, 0.0, 0.0)
-                if (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[3] * d[3] + d[4] * d[4]
-                        + d[5] * d[5]) < 1e-8:
-                    self._shock_lp = None
+            vx += ex * dt
+            vy += ey * dt
+            vz += ez * dt
+            self._shock_dv = (vx, vy, vz)
+            v2 = vx * vx + vy * vy + vz * vz
+            if shock:
+                self._episode_lp = _low_pass2(self._episode_lp, k, averaging, ex, ey, ez)
+                self._shock_quiet = 0.0
+            else:
+                self._episode_lp = _low_pass2(self._episode_lp, k, averaging, 0.0, 0.0, 0.0)
+                self._shock_quiet += dt
+                if v2 < self._settle_v2:
+                    self._in_shock = False
+                    self._episode_lp = None
+                elif self._shock_quiet >= _SHOCK_QUIET:
+                    if v2 >= self._shock_v2:
+                        old = self._rejected_lp
+                        new = self._episode_lp
+                        self._rejected_lp = new if old is None else tuple(
+                            u + w for u, w in zip(old, new, strict=True))
+                    self._in_shock = False
+                    self._episode_lp = None
+            self._shock_hold = self._in_shock and v2 >= self._shock_v2
+        if self._rejected_lp is not None:
+            d = self._rejected_lp = _low_pass2(self._rejected_lp, k, averaging, 0.0, 0.0, 0.0)
+            if (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[3] * d[3] + d[4] * d[4]
+                    + d[5] * d[5]) < 1e-8:
+                self._rejected_lp = None
 
-        if T >= self._corr_interval:
+        if span >= self._corr_interval:
             self._correct()
         counts["used"] += 1
         return _USED
@@ -373,25 +411,19 @@ class AttitudeEstimator:
         f = self._filter
         l1x, l1y, l1z, l2x, l2y, l2z = self._lp
         gravity = (l2x, l2y, l2z)
-        d = self._shock_lp
-        if d is not None and not self._in_shock:  # rejected episode: without its samples
+        d = self._rejected_lp
+        if d is not None:  # without the samples of rejected episodes
             gravity = (l2x - d[3], l2y - d[4], l2z - d[5])
-        dtheta, dbias = f.correct(self._acc, self._mot, gravity, self._bias)
+        dtheta, dbias = f.correct(self._acc, self._mot, gravity, self._bias,
+                                  hold=self._shock_hold)
         self.at_rest = f.at_rest
         self.gating_active = f.gating_active
         self._clear_interval()
         if dtheta is None:
             return
-        # q ← exp(½δθ) ⊗ q, and rotate the low-pass states by the same rotation
-        ex, ey, ez = dtheta
-        n2 = ex * ex + ey * ey + ez * ez
-        n = math.sqrt(n2)
-        if n > 1e-12:
-            s = math.sin(0.5 * n) / n
-            cw = math.cos(0.5 * n)
-        else:
-            s, cw = 0.5, 1.0
-        cx, cy, cz = s * ex, s * ey, s * ez
+        # q ← exp(½δθ) ⊗ q; each low-pass stage is rotated by the error of its content
+        rotation, rot1, rot2 = dtheta
+        cw, cx, cy, cz = _half_exp(*rotation)
         qw, qx, qy, qz = self._q
         rw = cw * qw - cx * qx - cy * qy - cz * qz
         rx = cw * qx + cx * qw + cy * qz - cz * qy
@@ -402,11 +434,14 @@ class AttitudeEstimator:
         c, ex, ey, ez = self._lat
         self._out = (qw * c - qx * ex - qy * ey - qz * ez, qw * ex + qx * c + qy * ez - qz * ey,
                      qw * ey - qx * ez + qy * c + qz * ex, qw * ez + qx * ey - qy * ex + qz * c)
-        self._lp = (*_rotate(cw, cx, cy, cz, l1x, l1y, l1z),
-                    *_rotate(cw, cx, cy, cz, l2x, l2y, l2z))
+        r1 = _half_exp(*rot1)
+        r2 = _half_exp(*rot2)
+        self._lp = (*_rotate(*r1, l1x, l1y, l1z), *_rotate(*r2, l2x, l2y, l2z))
         if d is not None:
-            self._shock_lp = (*_rotate(cw, cx, cy, cz, d[0], d[1], d[2]),
-                              *_rotate(cw, cx, cy, cz, d[3], d[4], d[5]))
+            self._rejected_lp = (*_rotate(*r1, *d[:3]), *_rotate(*r2, *d[3:]))
+        e = self._episode_lp
+        if e is not None:
+            self._episode_lp = (*_rotate(*r1, *e[:3]), *_rotate(*r2, *e[3:]))
         self._bias = dbias
 
 
@@ -420,6 +455,15 @@ def _low_pass2(state: tuple[float, ...] | None, k: float, averaging: bool,
     if averaging:
         return (a, b, c, a, b, c)
     return (a, b, c, d + k * (a - d), e + k * (b - e), f + k * (c - f))
+
+
+def _half_exp(x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """``exp(½ v)`` for a rotation vector ``v`` (rad): the unit quaternion rotating by ``|v|``."""
+    n = math.sqrt(x * x + y * y + z * z)
+    if n < 1e-12:
+        return (1.0, 0.5 * x, 0.5 * y, 0.5 * z)
+    s = math.sin(0.5 * n) / n
+    return (math.cos(0.5 * n), s * x, s * y, s * z)
 
 
 def _rotate(w: float, x: float, y: float, z: float,
@@ -456,29 +500,37 @@ def estimate_batch(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
         raise ValueError(f"length mismatch: stamps {len(t)}, gyro {len(g)}, accel {len(a)}")
     est = AttitudeEstimator(params)
     n = len(t)
-    quats: list[tuple[float, float, float, float]] = []
-    biases: list[tuple[float, float, float]] = []
-    snaps: list[tuple] = []
+    q = np.empty((n, 4))
+    cov = np.empty((n, 3, 3))
+    biases = np.empty((n, 3))
     outcomes: list[Outcome] = []
     nan4 = (math.nan,) * 4
     nan3 = (math.nan,) * 3
     update = est.update
     filt = est._filter
-    for ti, (gx, gy, gz), (ax, ay, az) in zip(t.tolist(), g.tolist(), a.tolist(), strict=True):
-        outcomes.append(update(ti, gx, gy, gz, ax, ay, az))
-        if est.initialised:
-            quats.append(est._out)
-            biases.append(est._bias)
-            snaps.append((filt.P, est._acc))
-        else:
-            quats.append(nan4)
-            biases.append(nan3)
-            snaps.append(None)
-    q = np.array(quats, dtype=float).reshape(n, 4)
-    cov = filt.attitude_covariances(snaps)
+    # Chunks bound the memory of the per-sample Python objects on long recordings.
+    for start in range(0, n, _BATCH_CHUNK):
+        stop = min(n, start + _BATCH_CHUNK)
+        quats: list[tuple[float, ...]] = []
+        bias: list[tuple[float, ...]] = []
+        snaps: list[tuple | None] = []
+        for ti, (gx, gy, gz), (ax, ay, az) in zip(t[start:stop].tolist(), g[start:stop].tolist(),
+                                                  a[start:stop].tolist(), strict=True):
+            outcomes.append(update(ti, gx, gy, gz, ax, ay, az))
+            if est.initialised:
+                quats.append(est._out)
+                bias.append(est._bias)
+                snaps.append((filt.P, est._acc))
+            else:
+                quats.append(nan4)
+                bias.append(nan3)
+                snaps.append(None)
+        q[start:stop] = quats
+        biases[start:stop] = bias
+        cov[start:stop] = filt.attitude_covariances(snaps)
     if est.params.world_frame == "ned":
         s = _SQRT_HALF
         w, x, y, z = q.T
         q = np.stack([s * (-x - y), s * (w + z), s * (w - z), s * (y - x)], axis=-1)
         cov = _ENU_TO_NED @ cov @ _ENU_TO_NED.T
-    return BatchResult(q, cov, outcomes, np.array(biases, dtype=float).reshape(n, 3))
+    return BatchResult(q, cov, outcomes, biases)

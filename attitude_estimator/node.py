@@ -28,6 +28,7 @@ wake-up and services the executor (timers, parameter services) every ``executor_
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -38,11 +39,12 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.signals import SignalHandlerGuardCondition, SignalHandlerOptions
 from sensor_msgs.msg import Imu
 
 from attitude_estimator import quaternion as quat
@@ -371,19 +373,26 @@ class FastLoop:
     ~0.5 ms per call, the poll ~10 µs). The executor may then also take an IMU message through
     the normal callback: same function, same order. Trade-off (``executor_period``): timers
     and parameter requests are served up to ``period`` late; a smaller period costs more idle
-    CPU. IMU messages are always processed as soon as they arrive.
+    CPU. IMU messages are processed as soon as they arrive, unless ``min_wake_interval`` > 0:
+    then the loop sleeps after each wake-up so messages arrive in batches (less CPU per message
+    at high rates, up to that much added latency).
     """
 
     def __init__(self, node: AttitudeEstimatorNode, executor: Executor,
-                 period: float | None = None) -> None:
+                 period: float | None = None, min_wake_interval: float | None = None) -> None:
         self._node = node
         self._executor = executor
         self._context = node.context
         if period is None:
             period = node.get_parameter("executor_period").value
+        if min_wake_interval is None:
+            min_wake_interval = node.get_parameter("min_wake_interval").value
         self._period_ns = int(period * 1e9)
+        self._min_wake_interval = min_wake_interval
         self._signal_guard = SignalHandlerGuardCondition(self._context)
-        self._wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self._context.handle)
+        self._stop_guard = GuardCondition(None, None, self._context)
+        self._stop_requested = False
+        self._wait_set = _rclpy.WaitSet(1, 2, 0, 0, 0, 0, self._context.handle)
         self._next_poll_ns = 0
         self._poll_set = None
         self._refresh_entities()
@@ -431,10 +440,12 @@ class FastLoop:
         taken = 0
         sub_handle = sub.handle
         guard_handle = self._signal_guard.handle
-        with sub_handle, guard_handle:
+        stop_handle = self._stop_guard.handle
+        with sub_handle, guard_handle, stop_handle:
             ws.clear_entities()
             ws.add_subscription(sub_handle)
             ws.add_guard_condition(guard_handle)
+            ws.add_guard_condition(stop_handle)
             ws.wait(int(timeout_sec * 1e9))
             take = sub_handle.take_message
             msg_type = sub.msg_type
@@ -442,7 +453,7 @@ class FastLoop:
             while (message := take(msg_type, True)) is not None:
                 process(message[0])
                 taken += 1
-        if not self._context.ok():  # SIGINT/SIGTERM: rclpy shut the context down
+        if self._stop_requested or not self._context.ok():
             return taken
         now = time.monotonic_ns()
         if now >= self._next_poll_ns:
@@ -454,37 +465,58 @@ class FastLoop:
                 self._refresh_entities()
         return taken
 
+    def request_stop(self) -> None:
+        """Make :meth:`spin` return (safe from a signal handler or another thread)."""
+        self._stop_requested = True
+        self._stop_guard.trigger()
+
     def spin(self) -> None:
-        """Run until the context shuts down (SIGINT/SIGTERM via rclpy's signal handlers)."""
-        while self._context.ok():
+        """Run until :meth:`request_stop` or the context shuts down."""
+        interval = self._min_wake_interval
+        while not self._stop_requested and self._context.ok():
+            woke = time.monotonic()
             wait_ns = max(self._next_poll_ns - time.monotonic_ns(), 0)
-            self.spin_once(wait_ns * 1e-9)
+            if self.spin_once(wait_ns * 1e-9) and interval > 0.0:
+                time.sleep(max(woke + interval - time.monotonic(), 0.0))  # batch the next ones
 
     def destroy(self) -> None:
         """Release the wait sets and the signal guard condition (before the node/context)."""
         self._wait_set = self._poll_set = None
         self._timers, self._services, self._clients, self._guards = [], [], [], []
         self._waitables = []
+        self._stop_guard.destroy()
         self._signal_guard.destroy()
 
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``attitude_estimator``: run the node with :class:`FastLoop`.
 
-    Exits 0 on SIGINT/SIGTERM (rclpy's handlers shut the context down), 1 on invalid
-    parameters.
+    SIGINT and SIGTERM stop the loop (within ``executor_period``), then the node is destroyed
+    and rclpy shut down, all on this thread, exit status 0. The handlers are ours, not
+    rclpy's: rclpy's shut the context down from another thread while this one may still be
+    tearing down publishers (seen as a segfault in ``destroy_publisher``). Invalid parameters
+    exit with status 1 and the reason on stderr.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     loop = None
     status = 0
+    stop = [False]
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop[0] = True
+        if loop is not None:
+            loop.request_stop()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = AttitudeEstimatorNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         loop = FastLoop(node, executor)
-        loop.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        if not stop[0]:
+            loop.spin()
+    except ExternalShutdownException:
         pass
     except ValueError as error:  # invalid parameters (the message names the field)
         print(f"attitude_estimator: {error}", file=sys.stderr)
@@ -495,6 +527,8 @@ def main(args: list[str] | None = None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     if status:
         sys.exit(status)
 

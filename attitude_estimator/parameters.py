@@ -68,12 +68,9 @@ class EstimatorParameters:
     gyro_noise_density: float = _field(0.005, "Gyro angle random walk (white rate noise "
                                        "density) driving the attitude error", "rad/s/√Hz",
                                        1e-6, 1.0)
-    gyro_scale_noise: float = _field(0.0, "Rate-proportional gyro error (scale factor, "
-                                     "misalignment, g-sensitivity): adds (k·|ω|)² T to the "
-                                     "attitude process noise", "√s", 0.0, 1.0)
     gyro_bias_random_walk: float = _field(2e-5, "Gyro bias random walk", "rad/s²/√Hz",
                                           0.0, 0.1)
-    gyro_bias_initial_sigma: float = _field(0.01, "Initial standard deviation of each gyro "
+    gyro_bias_initial_sigma: float = _field(0.05, "Initial standard deviation of each gyro "
                                             "bias component", "rad/s", 1e-6, 1.0)
     gyro_bias_max: float = _field(0.1, "Clip of each gyro bias component", "rad/s",
                                   1e-4, 2.0)
@@ -83,23 +80,17 @@ class EstimatorParameters:
                                       "the accelerometer rotated into the (almost inertial) "
                                       "world frame: cancels linear accelerations that average "
                                       "out", "s", 0.0, 60.0)
-    shock_threshold: float = _field(0.5, "Accelerometer-norm deviation ||a|-g| beyond which a "
-                                    "sample belongs to a shock / acceleration episode", "g",
-                                    0.01, 100.0)
-    shock_max_velocity: float = _field(8.0, "Velocity change over a shock episode above which "
-                                       "the episode counts as a sustained acceleration and "
-                                       "its samples are taken out of the gravity low-pass "
-                                       "(smaller ones average out and are kept)", "m/s",
-                                       0.0, 1000.0)
+    shock_threshold: float = _field(0.5, "Accelerometer-norm deviation ||a|-g| that opens a "
+                                    "shock / acceleration episode", "g", 0.01, 100.0)
+    shock_max_velocity: float = _field(8.0, "Velocity change of an episode (integrated "
+                                       "non-gravitational acceleration) that marks a sustained "
+                                       "acceleration: if it has not fallen back below a "
+                                       "quarter of this within 0.25 s after the last shock "
+                                       "sample, the episode's samples are taken out of the "
+                                       "gravity low-pass; corrections wait while it is above "
+                                       "this", "m/s", 0.0, 1000.0)
     gravity_direction_noise: float = _field(0.006, "Noise density of the filtered gravity "
                                             "direction at rest", "rad/√Hz", 1e-5, 10.0)
-    gravity_rotation_noise: float = _field(0.0, "Rate-proportional gravity-direction noise "
-                                           "(centripetal and angular accelerations during "
-                                           "rotation): adds (k·|ω|)² to σ_dir²", "√s",
-                                           0.0, 10.0)
-    rest_gravity_noise_factor: float = _field(1.0, "Factor on the gravity-direction noise "
-                                              "while at rest (no linear acceleration)", "",
-                                              0.01, 10.0)
     gate_accel_deviation: float = _field(1.0, "RMS over one correction interval of the "
                                          "normalised accelerometer-norm deviation (|a|-g)/g "
                                          "above which the gravity correction is skipped", "",
@@ -110,8 +101,8 @@ class EstimatorParameters:
     correction_rate: float = _field(25.0, "Rate of the Kalman predict/update (the gyro is "
                                     "integrated at the IMU rate in between)", "Hz", 1.0, 1000.0)
     init_time: float = _field(1.0, "Fast-convergence phase after (re)initialisation: the "
-                              "low-pass filter averages and the measurement noise is not "
-                              "motion-inflated", "s", 0.0, 60.0)
+                              "gravity low-pass is a running mean of all samples so far "
+                              "(until its own time constant takes over)", "s", 0.0, 60.0)
     # --- rest detection ---------------------------------------------------------------------
     rest_rate_threshold: float = _field(math.radians(2.0), "Rest if the angular rate "
                                         "deviates less than this from its mean (and the "

@@ -179,6 +179,7 @@ def record(output: str | Path, topics: list[str], count: int | None, timeout: fl
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message
+    from rclpy.signals import SignalHandlerOptions
 
     from .replay import message_class
 
@@ -190,7 +191,7 @@ def record(output: str | Path, topics: list[str], count: int | None, timeout: fl
     output.parent.mkdir(parents=True, exist_ok=True)
     stopping: list[bool] = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
-    rclpy.init()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
     node = Node("attitude_recorder")
     executor = SingleThreadedExecutor()
     executor.add_node(node)

@@ -180,10 +180,11 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy
     from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
 
     stopping = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
-    rclpy.init()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
     node = Node("bag_player")
     try:
         summary = play(

@@ -253,3 +253,47 @@ def test_bundled_bags_pass_the_official_mcap_reader(bag: str) -> None:
         assert qos["reliability"] == "reliable" and qos["history"] == "keep_last"
     assert sum((BAGS / bag).joinpath(p).stat().st_size for p in meta["relative_file_paths"]) \
         < 10_000_000
+
+
+def _fake_ulog(topics: dict[str, list[tuple[int, dict]]]) -> type:
+    """A stand-in for pyulog.ULog exposing what read_px4 uses: data_list, initial_parameters."""
+    entries = [
+        SimpleNamespace(name=name, multi_id=mid, data={k: np.asarray(v) for k, v in d.items()})
+        for name, parts in topics.items() for mid, d in parts
+    ]
+
+    class FakeULog:
+        def __init__(self, path: str, names: list[str]) -> None:
+            self.data_list = [e for e in entries if e.name in names]
+            self.initial_parameters = {"EKF2_GYR_NOISE": 0.02}
+
+    return FakeULog
+
+
+def test_read_px4_drops_invalid_rows_and_uses_timestamp_sample(monkeypatch: pytest.MonkeyPatch,
+                                                               tmp_path: Path) -> None:
+    import pyulog
+
+    t = [3000, 1000, 2000, 2000, 0, 4000, 5000]  # unsorted, duplicate, zero
+    n = len(t)
+    sensor = {"timestamp": t, "accelerometer_timestamp_relative": [0, 0, 0, 0, 0, 0x7FFFFFFF, 0]}
+    for i in range(3):
+        sensor[f"gyro_rad[{i}]"] = [0.1 * (i + 1)] * n
+        sensor[f"accelerometer_m_s2[{i}]"] = [0.0, 0.0, -9.8][i:i + 1] * n
+    sensor["gyro_rad[0]"] = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, np.nan]  # last row non-finite
+    level = {"timestamp": [1500, 2500], "timestamp_sample": [1000, 0],
+             "q[0]": [1.0, 1.0], "q[1]": [0.0, 0.0], "q[2]": [0.0, 0.0], "q[3]": [0.0, 0.0]}
+    other_instance = {k: v[:1] for k, v in sensor.items()}  # multi_id 1: fewer samples
+    monkeypatch.setattr(pyulog, "ULog", _fake_ulog({
+        "sensor_combined": [(0, sensor), (1, other_instance)],
+        "vehicle_attitude": [(0, level)],
+    }))
+    samples = convert.read_px4(tmp_path / "fake.ulg")
+    assert samples.imu_ns.tolist() == [1_000_000, 2_000_000, 3_000_000]  # sorted, deduped, valid
+    np.testing.assert_allclose(samples.gyro[0], [0.1, -0.2, -0.3])  # FRD -> FLU
+    np.testing.assert_allclose(samples.accel[0], [0.0, 0.0, 9.8])
+    assert samples.gyro_variance == pytest.approx(0.02**2)
+    assert samples.reference_ns.tolist() == [1_000_000, 2_500_000]  # timestamp_sample if set
+    # PX4 level (identity NED<-FRD) is level in ENU/FLU too: z stays up, heading 90° apart
+    np.testing.assert_allclose(quat.rotate(samples.reference[0], [0.0, 0.0, 1.0]), [0, 0, 1],
+                               atol=1e-12)

@@ -207,17 +207,32 @@ def rig(peer, tmp_path) -> Iterator[Rig]:
     r.close()
 
 
+class Clock:
+    """Stamps on an exact 5 ms grid (so scheduling hiccups of this process cannot look like
+    stamp gaps), which can be moved forward by real elapsed time."""
+
+    def __init__(self, origin_ns: int | None = None) -> None:
+        self.next_ns = time.time_ns() if origin_ns is None else origin_ns
+
+    def __call__(self) -> int:
+        stamp, self.next_ns = self.next_ns, self.next_ns + 5_000_000
+        return stamp
+
+
 def test_imu_stops_for_10_s_and_resumes(rig: Rig) -> None:
     rig.start_node()
-    rig.stream(2.0)
+    clock = Clock()
+    rig.stream(2.0, stamp_ns=clock)
     rig.wait_diagnostics(lambda v: int(v["received"]) > 0)
     gaps = rig.count("re-initialised after gap")
+    paused = time.monotonic()
     rig.spin_for(10.0)  # the IMU really stops
+    clock.next_ns += round((time.monotonic() - paused) * 1e9)
     stale = [s for s in rig.diagnostics if s.name == INPUT and s.level == DiagnosticStatus.WARN
              and "no IMU message for" in s.message]
     assert stale, [s.message for s in rig.diagnostics[-5:]]
     before = len(rig.attitudes)
-    rig.stream(2.0)
+    rig.stream(2.0, stamp_ns=clock)
     values = rig.wait_diagnostics(lambda v: int(v["re-initialised after gap"]) > gaps)
     assert int(values["re-initialised after gap"]) == gaps + 1
     assert len(rig.attitudes) > before
@@ -250,8 +265,7 @@ def test_stream_looped_three_times_resets_three_times(rig: Rig) -> None:
     rig.start_node()
     origin = 1_000 * 1_000_000_000
     for _ in range(4):  # the recording, then 3 loops whose stamps restart at the origin
-        stamps = (origin + k * 5_000_000 for k in itertools.count())
-        rig.stream(2.0, stamp_ns=lambda s=stamps: next(s))
+        rig.stream(2.0, stamp_ns=Clock(origin))
     values = rig.wait_diagnostics(lambda v: int(v["received"]) >= 4 * 380)
     assert int(values["time resets (backward jump)"]) == 3
     rig.check_outputs()
@@ -259,7 +273,7 @@ def test_stream_looped_three_times_resets_three_times(rig: Rig) -> None:
 
 def test_publisher_restarts_with_new_clock_origin(rig: Rig, peer) -> None:
     rig.start_node()
-    rig.stream(1.5)  # wall-clock stamps
+    rig.stream(1.5, stamp_ns=Clock())  # wall-clock origin
     rig.peer.destroy_publisher(rig.publisher)
     values = rig.wait_diagnostics(lambda v: int(v["received"]) > 0)
     resets, gaps = int(values["time resets (backward jump)"]), int(values["re-initialised "
@@ -270,8 +284,7 @@ def test_publisher_restarts_with_new_clock_origin(rig: Rig, peer) -> None:
         rig.publisher = rig.peer.create_publisher(Imu, f"{rig.namespace}/imu/data_raw",
                                                   qos_profile_sensor_data)
         assert rig.wait_for(lambda: rig.publisher.get_subscription_count() >= 1, 20.0)
-        stamps = (origin_ns + k * 5_000_000 for k in itertools.count())
-        rig.stream(1.5, stamp_ns=lambda s=stamps: next(s))
+        rig.stream(1.5, stamp_ns=Clock(origin_ns))
         if origin_ns < time.time_ns():
             rig.peer.destroy_publisher(rig.publisher)
     values = rig.wait_diagnostics(

@@ -55,8 +55,8 @@ class EstimatorProcess:
         self.stdout_path = log_dir / "stdout.txt"
         self.stderr_path = log_dir / "stderr.txt"
         with open(self.stdout_path, "wb") as out, open(self.stderr_path, "wb") as err:
-            self.proc = subprocess.Popen([str(SCRIPT), *args], stdout=out, stderr=err,
-                                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONFAULTHANDLER="1")
+            self.proc = subprocess.Popen([str(SCRIPT), *args], stdout=out, stderr=err, env=env)
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
         if self.proc.poll() is None:

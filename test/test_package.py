@@ -76,7 +76,9 @@ def test_sourced_workspace_resolves_the_package(colcon_install: Path):
         "print(os.path.dirname(attitude_estimator.__file__));"
         "assert os.access(os.path.join(p, 'lib/attitude_estimator/attitude_estimator'), os.X_OK)\""
     )
-    out = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        ["bash", "-c", script], capture_output=True, text=True, timeout=60, cwd=colcon_install
+    )
     assert out.returncode == 0, out.stderr
     prefix, share, module = out.stdout.split()
     assert Path(prefix) == colcon_install / "attitude_estimator"

@@ -23,7 +23,7 @@ import rclpy
 from conftest import spin_until
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -47,7 +47,7 @@ gyro_field = st.one_of(st.floats(-5.0, 5.0), st.floats(-5.0, 5.0), st.floats(-5.
 accel_field = st.one_of(st.floats(-30.0, 30.0), st.floats(-30.0, 30.0), weird)
 step = st.one_of(
     st.just(1.0 / RATE_HZ), st.just(1.0 / RATE_HZ), st.just(0.0),
-    st.sampled_from([-1e-6, -1e-3, -0.1, -0.999, -1.001, -3.0, -10.0]),  # backwards
+    st.sampled_from([-1e-6, -1e-3, -0.1, -0.999, -1.001, -3.0, -10.0, -1e6]),  # backwards
     st.sampled_from([0.099, 0.101, 0.5, 1.0, 60.0, 1e3, 1e6]),  # forward gaps
     st.floats(-12.0, 12.0),
 )
@@ -55,6 +55,27 @@ stamp_override = st.one_of(st.none(), st.none(), st.none(), st.sampled_from(
     [math.nan, math.inf, -math.inf, 1e30, 0.0, -0.0, -1.0, 5e-324]))
 sample = st.tuples(step, stamp_override, gyro_field, gyro_field, gyro_field,
                    accel_field, accel_field, accel_field)
+# Malformed only: each vector is either what a level, still sensor reads (with noise) or a
+# corrupted one: a component non-finite or huge, or (accel) a zero / subnormal vector.
+CORRUPT = [math.nan, math.inf, -math.inf, 1e30, -1e30, 1e308, -1e308]
+noise = st.floats(-0.01, 0.01)
+still_gyro = st.tuples(noise, noise, noise)
+still_accel = st.tuples(noise, noise, st.floats(G - 0.1, G + 0.1))
+
+
+@st.composite
+def corrupted(draw, vector: st.SearchStrategy) -> tuple[float, float, float]:
+    v = list(draw(vector))
+    v[draw(st.integers(0, 2))] = draw(st.sampled_from(CORRUPT))
+    return (v[0], v[1], v[2])
+
+
+tiny = st.sampled_from([0.0, -0.0, 5e-324, -5e-324, 1e-310])
+gyro_vector = st.one_of(still_gyro, still_gyro, corrupted(still_gyro))
+accel_vector = st.one_of(still_accel, still_accel, corrupted(still_accel),
+                         st.tuples(tiny, tiny, tiny))
+malformed_sample = st.builds(lambda dt, o, g, a: (dt, o, *g, *a), step, stamp_override,
+                             gyro_vector, accel_vector)
 
 
 def inclination_deg(q: tuple[float, float, float, float]) -> float:
@@ -115,8 +136,26 @@ def run_stream(est: AttitudeEstimator, samples: list) -> float:
 
 @pytest.mark.parametrize("use_ekf", [True, False])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(samples=st.lists(malformed_sample, max_size=60))
+def test_malformed_stream_keeps_invariants_and_recovers(use_ekf: bool, samples: list) -> None:
+    """Corrupted samples and abused stamps around still data: invariants, then < 1° in 2 s."""
+    est = AttitudeEstimator(EstimatorParameters().replace(use_ekf=use_ekf))
+    check_state(est)
+    start = run_stream(est, samples)
+    tilt = recover(est, start)
+    assert tilt < 1.0, tilt  # nothing but corrupted data: even gyro-only must stay level
+    assert sum(est.counts.values()) == len(samples) + int(2.0 * RATE_HZ)
+
+
+@pytest.mark.parametrize("use_ekf", [True, False])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(samples=st.lists(sample, max_size=60))
+@example(samples=[(0.005, None, 0.0, 0.0, 0.0, 0.0, 0.0, -G)])  # initialised upside down
+@example(samples=[(0.005, None, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.005, None, 0.0, 0.0, 0.0,
+                                                                0.0, 0.0, -1.0)])
 def test_fuzzed_stream_keeps_invariants_and_recovers(use_ekf: bool, samples: list) -> None:
+    """Arbitrary values (in-range but wrong ones too, e.g. the sensor 'upside down' for one
+    sample) and abused stamps: invariants, then < 1° within 2 s of clean level data."""
     est = AttitudeEstimator(EstimatorParameters().replace(use_ekf=use_ekf))
     check_state(est)
     start = run_stream(est, samples)

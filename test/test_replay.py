@@ -210,3 +210,21 @@ def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -
         assert "Traceback" not in result.stderr
         assert text in result.stderr
         assert result.stderr.strip().startswith("replay: error:")
+
+
+def test_record_cli_errors_are_one_line(tmp_path: Path) -> None:
+    bad_csv = tmp_path / "bad.csv"
+    bad_csv.write_text("a,b\n1,2\n")
+    cases = [
+        ([str(tmp_path / "missing.csv"), "--summarise", str(BAGS / "px4_sample_log_small")],
+         "cannot read"),
+        ([str(bad_csv), "--summarise", str(BAGS / "px4_sample_log_small")], "not a recorded CSV"),
+        ([str(bad_csv), "--summarise", str(tmp_path / "nobag")], "no such bag"),
+        ([str(tmp_path / "x.csv"), "--topics", "odom"], "cannot record odom"),
+    ]
+    for args, text in cases:
+        result = subprocess.run([sys.executable, "-m", "attitude_estimator.record", *args],
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 1, (args, result.stderr)
+        assert "Traceback" not in result.stderr and text in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
