@@ -13,13 +13,13 @@ sample (for a unit quaternion ``R(q)`` is linear in the products ``q_i q_j``).
 Measurements:
 
 * gravity direction: the horizontal components of the normalised, world-frame low-pass filtered
-  accelerometer, ``H = [[0, −1, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0]]`` (``ĝ ≈ z + z × δθ``), noise
-  ``σ_dir² / T``; skipped when the interval's RMS of ``(|a| − g)/g`` exceeds
-  ``gate_accel_deviation``; soft-gated: above ``innovation_gate`` (Mahalanobis distance) the
-  noise is inflated by ``d²/gate²``. The low-pass content is a weighted mean of past errors
-  ``δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb`` (``S = ∫R dt``), so the measurement model includes
-  the lag: ``h = H_θ (δθ + Λ₂ δb)`` with ``Λ_i = S − LP_i[S]`` kept recursively at the
-  correction rate; after the update each low-pass stage is rotated by ``δθ + Λ_i δb``;
+  accelerometer, noise ``σ_dir² / T``. The low-pass content is a weighted mean of past errors,
+  ``δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb`` (``S = ∫R dt``), so the model includes the lag:
+  ``ĝ ≈ z + z × (δθ + Λ₂ δb)``, i.e. ``H = [H_θ, H_θ Λ₂]`` with ``H_θ = [[0, −1, 0], [1, 0, 0]]``
+  and ``Λ_i = S − LP_i[S]`` kept recursively at the correction rate; after the update each
+  low-pass stage is rotated by ``δθ + Λ_i δb``. Skipped when ``||ā| − g|/g`` of the interval's
+  mean specific force ``ā`` exceeds ``gate_accel_deviation`` (vibration averages out of ``ā``);
+  soft-gated above ``innovation_gate`` (Mahalanobis distance ``d``: noise × ``d²/gate²``);
 * gyro bias at rest: the interval's mean rate, ``H = [0, I]``, noise ``σ_g²/T + σ_rest²``.
 
 Kalman algebra: filterpy. Measured on this machine (CPython 3.11, numpy 2.4, 6 states, 2
@@ -173,9 +173,11 @@ class GravityEkf:
 
     def correct(self, acc: tuple[float, ...], mot: tuple, gravity_lp: tuple[float, float, float],
                 bias: tuple[float, float, float], hold: bool = False):
-        """Predict over the interval, fuse gravity (and rest bias), return (δθ, new bias).
+        """Predict over the interval, fuse gravity (and the rest bias); ``hold`` skips gravity.
 
-        Returns ``(None, None)`` if nothing was fused (the covariance is still propagated).
+        Returns ``((δθ, δθ + Λ₁δb, δθ + Λ₂δb), new_bias)``: the rotation vectors (rad, world
+        frame) to apply to ``q`` and to the two low-pass stages, and the corrected, clipped
+        bias; ``(None, None)`` if nothing was fused (the covariance is still propagated).
         """
         p = self.params
         T = acc[0]
@@ -199,11 +201,14 @@ class GravityEkf:
         lag1 = self._lag1 = (1.0 - k) * (self._lag1 + M)
         lag2 = self._lag2 = lag1.copy() if averaging else (1.0 - k) * (self._lag2 + M) + k * lag1
         rest_rate = self._detect_rest(T, mot)
-        # ---- gravity direction (skipped when |a| is far from g over the interval)
-        m_rms = math.sqrt(mot[9] / mot[0]) / p.gravity
+        # ---- gravity direction (skipped when the interval's mean specific force is far from g;
+        # the vector mean lets vibration average out)
+        inv_n = 1.0 / mot[0]
+        mean_a = math.sqrt((mot[5] * inv_n) ** 2 + (mot[6] * inv_n) ** 2 + (mot[7] * inv_n) ** 2)
+        m_dev = abs(mean_a - p.gravity) / p.gravity
         gx, gy, gz = gravity_lp
         gn = math.sqrt(gx * gx + gy * gy + gz * gz)
-        self.gating_active = hold or m_rms > p.gate_accel_deviation or gn <= 0.0
+        self.gating_active = hold or m_dev > p.gate_accel_deviation or gn <= 0.0
         if not self.gating_active:
             zx, zy = gx / gn, gy / gn
             r = p.gravity_direction_noise ** 2 / T

@@ -27,7 +27,8 @@ episode; its shock samples also drive a copy of the low-pass while the velocity 
 ``v`` back and the samples stay in; if ``|v|`` is still above ``shock_max_velocity`` 0.25 s
 after the last shock sample, the episode was a sustained acceleration and the copy's response is
 subtracted from the measurement until it has decayed. Corrections are skipped while ``|v|`` is
-that large or the interval's RMS ``|a|`` deviation exceeds ``gate_accel_deviation``, and
+that large or the interval's mean specific force deviates from ``g`` by more than
+``gate_accel_deviation`` (relative), and
 soft-gated by the innovation's Mahalanobis distance (:mod:`.ekf`).
 
 Latency: the reported orientation is ``q ⊗ exp(½ (ω − b) τ_lat)``, the state predicted by the
@@ -154,10 +155,22 @@ class AttitudeEstimator:
         self._mot = (0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def _initialise(self, stamp: float, ax: float, ay: float, az: float, keep_bias: bool) -> None:
-        """Align roll/pitch from one accelerometer sample (yaw 0); start the filters."""
+        """Align roll/pitch from one accelerometer sample; start the filters.
+
+        Yaw is 0 on a first start or reset; after a forward gap (``keep_bias``) the previous
+        heading is kept, ``q = q_z(ψ_prev) ⊗ q_tilt``, so a gap never makes the heading jump
+        (heading is unobservable in 6D and only the gyro carries it).
+        """
+        tilt = _tilt_quaternion(ax, ay, az)
+        if keep_bias and self.initialised:
+            w, x, y, z = self._q
+            half_yaw = 0.5 * math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            cz, sz = math.cos(half_yaw), math.sin(half_yaw)
+            tw, tx, ty, tz = tilt
+            tilt = (cz * tw - sz * tz, cz * tx - sz * ty, cz * ty + sz * tx, cz * tz + sz * tw)
         self.initialised = True
         self._stamp = stamp
-        self._q = self._out = _tilt_quaternion(ax, ay, az)
+        self._q = self._out = tilt
         self._lat = (1.0, 0.0, 0.0, 0.0)
         if not keep_bias:
             self._bias = (0.0, 0.0, 0.0)

@@ -22,11 +22,13 @@ ever published.
 Two ways to run it, with identical outputs (tested): add the node to any rclpy executor (the
 subscription callback processes one message per call), or use :class:`FastLoop` as
 :func:`main` does: it waits on the IMU subscription alone, drains every queued message per
-wake-up and services the executor (timers, parameter services) every ``executor_period``.
+wake-up, and every ``executor_period`` polls the node's other entities (diagnostics timer,
+parameter services, QoS events), running the executor only when one of them is ready.
 """
 
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import sys
@@ -44,7 +46,11 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.signals import SignalHandlerGuardCondition, SignalHandlerOptions
+from rclpy.signals import (
+    SignalHandlerGuardCondition,
+    SignalHandlerOptions,
+    get_current_signal_handlers_options,
+)
 from sensor_msgs.msg import Imu
 
 from attitude_estimator import quaternion as quat
@@ -389,10 +395,17 @@ class FastLoop:
             min_wake_interval = node.get_parameter("min_wake_interval").value
         self._period_ns = int(period * 1e9)
         self._min_wake_interval = min_wake_interval
-        self._signal_guard = SignalHandlerGuardCondition(self._context)
+        # wakes the wait when rclpy's own SIGINT/SIGTERM handlers are installed (main() uses
+        # its own handlers and request_stop instead)
+        self._signal_guard = None
+        if get_current_signal_handlers_options() != SignalHandlerOptions.NO:
+            self._signal_guard = SignalHandlerGuardCondition(self._context)
         self._stop_guard = GuardCondition(None, None, self._context)
         self._stop_requested = False
-        self._wait_set = _rclpy.WaitSet(1, 2, 0, 0, 0, 0, self._context.handle)
+        self._guard_handles = [g.handle for g in (self._signal_guard, self._stop_guard)
+                               if g is not None]
+        self._wait_set = _rclpy.WaitSet(1, len(self._guard_handles), 0, 0, 0, 0,
+                                        self._context.handle)
         self._next_poll_ns = 0
         self._poll_set = None
         self._refresh_entities()
@@ -439,13 +452,11 @@ class FastLoop:
         ws = self._wait_set
         taken = 0
         sub_handle = sub.handle
-        guard_handle = self._signal_guard.handle
-        stop_handle = self._stop_guard.handle
-        with sub_handle, guard_handle, stop_handle:
+        with sub_handle:  # the guard conditions are ours: alive until destroy()
             ws.clear_entities()
             ws.add_subscription(sub_handle)
-            ws.add_guard_condition(guard_handle)
-            ws.add_guard_condition(stop_handle)
+            for handle in self._guard_handles:
+                ws.add_guard_condition(handle)
             ws.wait(int(timeout_sec * 1e9))
             take = sub_handle.take_message
             msg_type = sub.msg_type
@@ -484,8 +495,10 @@ class FastLoop:
         self._wait_set = self._poll_set = None
         self._timers, self._services, self._clients, self._guards = [], [], [], []
         self._waitables = []
+        self._guard_handles = []
         self._stop_guard.destroy()
-        self._signal_guard.destroy()
+        if self._signal_guard is not None:
+            self._signal_guard.destroy()
 
 
 def main(args: list[str] | None = None) -> None:
@@ -514,6 +527,8 @@ def main(args: list[str] | None = None) -> None:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         loop = FastLoop(node, executor)
+        gc.collect()
+        gc.freeze()  # start-up objects (rclpy, numpy, scipy) out of the collector's way
         if not stop[0]:
             loop.spin()
     except ExternalShutdownException:

@@ -54,7 +54,7 @@ NODE_PARAMETERS: tuple[NodeParameter, ...] = (
                   "ones", choices=RELIABILITIES, read_only=True),
     NodeParameter("attitude_qos_depth", 500, "History depth of the attitude and imu/data "
                   "publishers (reliable, keep last)", "", 1, 100000, read_only=True),
-    NodeParameter("executor_period", 0.02, "Fast loop of main() only: how often timers "
+    NodeParameter("executor_period", 0.05, "Fast loop of main() only: how often timers "
                   "(diagnostics), parameter services and QoS events are polled between IMU "
                   "messages. Smaller = quicker parameter/diagnostic response, more idle CPU; "
                   "IMU messages are always processed on arrival", "s", 0.001, 1.0,

@@ -91,10 +91,9 @@ class EstimatorParameters:
                                        "this", "m/s", 0.0, 1000.0)
     gravity_direction_noise: float = _field(0.006, "Noise density of the filtered gravity "
                                             "direction at rest", "rad/√Hz", 1e-5, 10.0)
-    gate_accel_deviation: float = _field(1.0, "RMS over one correction interval of the "
-                                         "normalised accelerometer-norm deviation (|a|-g)/g "
-                                         "above which the gravity correction is skipped", "",
-                                         0.0, 20.0)
+    gate_accel_deviation: float = _field(1.0, "Deviation ||ā|-g|/g of the mean specific "
+                                         "force ā of one correction interval above which the "
+                                         "gravity correction is skipped", "", 0.0, 20.0)
     innovation_gate: float = _field(3.0, "Mahalanobis distance of the gravity innovation "
                                     "above which its noise is inflated so the correction "
                                     "stays at the gate (soft gating)", "σ", 0.5, 100.0)

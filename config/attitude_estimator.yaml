@@ -49,17 +49,18 @@
     # Time constant of the low-pass filter applied to the accelerometer rotated into the (almost
     # inertial) world frame: cancels linear accelerations that average out [s]; 0 ≤ value ≤ 60 s
     accel_lowpass_tau: 3.0
-    # Accelerometer-norm deviation ||a|-g| beyond which a sample belongs to a shock / acceleration
-    # episode [g]; 0.01 ≤ value ≤ 100 g
+    # Accelerometer-norm deviation ||a|-g| that opens a shock / acceleration episode [g]; 0.01 ≤
+    # value ≤ 100 g
     shock_threshold: 0.5
-    # Velocity change over a shock episode above which the episode counts as a sustained
-    # acceleration and its samples are taken out of the gravity low-pass (smaller ones average out
-    # and are kept) [m/s]; 0 ≤ value ≤ 1000 m/s
+    # Velocity change of an episode (integrated non-gravitational acceleration) that marks a
+    # sustained acceleration: if it has not fallen back below a quarter of this within 0.25 s after
+    # the last shock sample, the episode's samples are taken out of the gravity low-pass;
+    # corrections wait while it is above this [m/s]; 0 ≤ value ≤ 1000 m/s
     shock_max_velocity: 8.0
     # Noise density of the filtered gravity direction at rest [rad/√Hz]; 1e-05 ≤ value ≤ 10 rad/√Hz
     gravity_direction_noise: 0.006
-    # RMS over one correction interval of the normalised accelerometer-norm deviation (|a|-g)/g
-    # above which the gravity correction is skipped; 0 ≤ value ≤ 20
+    # Deviation ||ā|-g|/g of the mean specific force ā of one correction interval above which the
+    # gravity correction is skipped; 0 ≤ value ≤ 20
     gate_accel_deviation: 1.0
     # Mahalanobis distance of the gravity innovation above which its noise is inflated so the
     # correction stays at the gate (soft gating) [σ]; 0.5 ≤ value ≤ 100 σ
@@ -107,7 +108,7 @@
     # Fast loop of main() only: how often timers (diagnostics), parameter services and QoS events
     # are polled between IMU messages. Smaller = quicker parameter/diagnostic response, more idle
     # CPU; IMU messages are always processed on arrival [s]; 0.001 ≤ value ≤ 1 s (read-only)
-    executor_period: 0.02
+    executor_period: 0.05
     # Fast loop of main() only: minimum time between wake-ups. > 0 batches IMU messages (less CPU
     # per message at high rates) and adds up to this much latency; 0 = process every message on
     # arrival [s]; 0 ≤ value ≤ 0.05 s (read-only)

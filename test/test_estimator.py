@@ -198,6 +198,29 @@ def test_tap_averages_out() -> None:
     assert still < 0.05 and tap < 0.15 < raw  # measured 0.02°, 0.08°, 0.29°
 
 
+def test_motor_vibration_averages_out() -> None:
+    """1 kHz IMU with ±2 g vibration at 150–190 Hz, unknown bias: no gating, converges."""
+    rate = 1000.0
+    n = int(rate * 15)
+    t = np.arange(1, n + 1) / rate
+    rng = np.random.default_rng(7)
+    tilt = quat.from_euler(0.2, -0.1, 0.0)
+    a = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G])) + 2.0 * G * np.sin(
+        2 * np.pi * np.array([150.0, 173.0, 190.0]) * t[:, None] + rng.uniform(0, 6, 3))
+    a += rng.normal(0.0, 0.3, (n, 3))
+    g = (np.array([0.01, -0.02, 0.005]) + 0.05 * np.sin(2 * np.pi * 150.0 * t[:, None])
+         + rng.normal(0.0, 0.01, (n, 3)))
+    est = AttitudeEstimator()
+    gated = 0
+    for k in range(n):
+        est.update(t[k], *g[k], *a[k])
+        gated += est.gating_active
+    assert gated == 0
+    err = _tilt_deg(quat.multiply(np.array(est.quaternion), quat.conjugate(tilt)))[0]
+    assert err < 0.3  # measured 0.02° (VQF: 1.8°)
+    np.testing.assert_allclose(est.gyro_bias[:2], (0.01, -0.02), atol=2e-3)
+
+
 def test_covariance_shrinks_from_alignment_and_stays_symmetric() -> None:
     t, g, a = _static(int(RATE * 10))
     est = AttitudeEstimator()
@@ -310,10 +333,28 @@ def test_forward_gap_reinitialises_but_keeps_the_bias() -> None:
     accel = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G]))
     assert est.update(est._stamp + 0.2, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.GAP
     assert Outcome.GAP.accepted
-    np.testing.assert_allclose(est.quaternion, tilt, atol=1e-12)
+    roll, pitch, _ = quat.to_euler(np.array(est.quaternion))  # heading is kept (next test)
+    np.testing.assert_allclose((roll, pitch), (0.0, -0.3), atol=1e-12)
     assert est.gyro_bias == bias
     assert est.counts["gap"] == 1
     assert est.update(est._stamp + 0.09, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.USED
+
+
+def test_forward_gap_keeps_the_heading() -> None:
+    """After a gap, tilt comes from the accelerometer but the heading carries on (no yaw jump)."""
+    est = AttitudeEstimator()
+    t = 1.0
+    for _ in range(400):  # 2 s turning at 0.5 rad/s about the vertical, level
+        t += 0.005
+        est.update(t, 0.0, 0.0, 0.5, 0.0, 0.0, G)
+    yaw_before = quat.to_euler(np.array(est._q))[2]
+    assert abs(yaw_before) > 0.9
+    tilt = quat.from_euler(0.0, -0.3, 0.0)
+    accel = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G]))
+    assert est.update(t + 0.5, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.GAP
+    roll, pitch, yaw = quat.to_euler(np.array(est.quaternion))
+    assert np.isclose(yaw, yaw_before, atol=1e-12)
+    assert np.isclose(pitch, -0.3, atol=1e-12) and np.isclose(roll, 0.0, atol=1e-12)
 
 
 def test_counts_cover_every_outcome_and_reset_clears_state() -> None:

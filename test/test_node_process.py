@@ -21,8 +21,10 @@ import pytest
 from conftest import spin_until
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
+from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 from test_node import (
@@ -157,6 +159,18 @@ def test_console_script_on_graph_processes_stream_and_exits_0(run_estimator, sig
     assert spin_until(peer.executor, lambda: any(
         s.name == "attitude_estimator: IMU input" and s.hardware_id == "imu_link"
         for a in peer.diagnostics for s in a.status), 5.0)
+    # the fast loop serves parameter requests between IMU messages
+    client = peer.node.create_client(SetParameters,
+                                     f"{namespace}/attitude_estimator/set_parameters")
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(SetParameters.Request(
+        parameters=[Parameter("frame_id", value="base_imu").to_parameter_msg()]))
+    assert spin_until(peer.executor, future.done, 10.0)
+    assert future.result().results[0].successful
+    more = grid(stream[-1].stamp_ns + 5_000_000, 0.2)
+    peer.send_paced(more, 200)
+    assert peer.wait_for_stamp(more[-1].stamp_ns)
+    assert peer.attitudes[-1].header.frame_id == "base_imu"
     assert process.stop(sig) == 0, process.stderr
     assert "Traceback" not in process.stderr, process.stderr
 
@@ -189,6 +203,9 @@ def test_black_box_turn_then_garbage_then_recovery(run_estimator) -> None:
     world_rotation = quat.multiply(end, quat.inverse(start))  # q_end ⊗ q_start⁻¹
     rotation_vector = quat.to_rotation_vector(world_rotation)
     error = np.degrees(np.linalg.norm(rotation_vector - [0.0, 0.0, math.pi / 2]))
+    delivered = len(set(by_stamp) & inputs) / len(phase1)
+    print(f"black box: delivered {100 * delivered:.1f} %, turn {np.degrees(rotation_vector)} deg "
+          f"(error {error:.3f} deg), final inclination {inclination_deg(end):.3f} deg")
     assert error < 1.0, (np.degrees(rotation_vector), error)
     assert inclination_deg(end) < 0.5
 
@@ -216,6 +233,8 @@ def test_black_box_turn_then_garbage_then_recovery(run_estimator) -> None:
     assert {stamp_ns(m) for m in peer.attitudes} <= all_inputs
     final = xyzw_to_wxyz(peer.attitudes[-1].quaternion)
     assert stamp_ns(peer.attitudes[-1]) == clean[-1].stamp_ns
+    print(f"black box: after the garbage burst + 3 s clean, inclination "
+          f"{inclination_deg(final):.3f} deg, {len(peer.attitudes)} outputs in total")
     assert inclination_deg(final) < 1.0
     assert process.stop(signal.SIGINT) == 0, process.stderr
     assert "Traceback" not in process.stderr
