@@ -114,6 +114,8 @@ class AttitudeEstimator:
         self._jump = p.time_jump_threshold
         self._latency = p.gyro_latency
         self._init_time = p.init_time
+        self._cos_realign = math.cos(p.realign_angle)
+        self._realign_time = p.realign_time
         self._shock = p.shock_threshold * p.gravity
         self._shock_v2 = p.shock_max_velocity ** 2
         self._settle_v2 = self._shock_v2 / 16.0
@@ -124,6 +126,7 @@ class AttitudeEstimator:
         self.counts: dict[str, int] = {o.value: 0 for o in Outcome}
         self.reset()
         self.counts = {o.value: 0 for o in Outcome}
+        self.realignments = 0  # gross-error recoveries (see _diverged)
 
     # ----------------------------------------------------------------------------- state
     def reset(self) -> None:
@@ -140,6 +143,7 @@ class AttitudeEstimator:
         self._lp = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._lp_n = 1.0
         self._since_init = 0.0
+        self._diverged_for = 0.0
         self._episode_lp: tuple[float, ...] | None = None
         self._rejected_lp: tuple[float, ...] | None = None
         self._shock_dv = (0.0, 0.0, 0.0)
@@ -154,15 +158,16 @@ class AttitudeEstimator:
         # n, Σω (3), Σ|ω|², Σa (3), Σ|a|², Σ(|a|-g)²
         self._mot = (0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    def _initialise(self, stamp: float, ax: float, ay: float, az: float, keep_bias: bool) -> None:
+    def _initialise(self, stamp: float, ax: float, ay: float, az: float, keep_bias: bool,
+                    keep_heading: bool = False) -> None:
         """Align roll/pitch from one accelerometer sample; start the filters.
 
-        Yaw is 0 on a first start or reset; after a forward gap (``keep_bias``) the previous
-        heading is kept, ``q = q_z(ψ_prev) ⊗ q_tilt``, so a gap never makes the heading jump
-        (heading is unobservable in 6D and only the gyro carries it).
+        Yaw is 0 on a first start or reset; after a forward gap or a gross-error re-alignment
+        (``keep_heading``) the previous heading is kept, ``q = q_z(ψ_prev) ⊗ q_tilt``, so the
+        heading never jumps (it is unobservable in 6D and only the gyro carries it).
         """
         tilt = _tilt_quaternion(ax, ay, az)
-        if keep_bias and self.initialised:
+        if keep_heading and self.initialised:
             w, x, y, z = self._q
             half_yaw = 0.5 * math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
             cz, sz = math.cos(half_yaw), math.sin(half_yaw)
@@ -179,6 +184,7 @@ class AttitudeEstimator:
         self._lp = (0.0, 0.0, anorm, 0.0, 0.0, anorm)
         self._lp_n = 1.0
         self._since_init = 0.0
+        self._diverged_for = 0.0
         self._episode_lp: tuple[float, ...] | None = None
         self._rejected_lp: tuple[float, ...] | None = None
         self._shock_dv = (0.0, 0.0, 0.0)
@@ -250,7 +256,7 @@ class AttitudeEstimator:
             counts["stale_stamp"] += 1
             return Outcome.STALE_STAMP
         if dt > self._max_dt:
-            self._initialise(stamp, ax, ay, az, keep_bias=True)
+            self._initialise(stamp, ax, ay, az, keep_bias=True, keep_heading=True)
             counts["gap"] += 1
             return _GAP
         self._stamp = stamp
@@ -415,9 +421,50 @@ class AttitudeEstimator:
                 self._rejected_lp = None
 
         if span >= self._corr_interval:
+            diverged = self._diverged(span)
             self._correct()
+            if diverged:  # the bias that let it diverge is not trusted either
+                self._initialise(stamp, ax, ay, az, keep_bias=False, keep_heading=True)
+                self.realignments += 1
         counts["used"] += 1
         return _USED
+
+    def _diverged(self, span: float) -> bool:
+        """Gross-error check on the finished interval: True once the sensor has been
+        quasi-static for ``realign_time`` while its mean specific force, rotated into the world
+        frame, disagrees with the estimated vertical by more than ``realign_angle``.
+
+        Quasi-static: mean rate below ``rest_rate_threshold`` plus the largest bias the filter
+        may hold (the bias itself may be what went wrong), ``||ā| − g|`` and the specific-force
+        spread below ``rest_accel_threshold``. Then ``ā`` is gravity, and a large disagreement
+        means the estimate is wrong (started upside down and turned over, or garbage in), where
+        the linearised EKF pulls back slowly or, at 180°, not at all. Flight does not get
+        there: a sustained horizontal acceleration large enough to tilt ``ā`` by
+        ``realign_angle`` makes ``|ā|`` exceed ``g`` by far more than the threshold.
+        """
+        n, sgx, sgy, sgz, _, sax, say, saz, sa2, _ = self._mot
+        p = self.params
+        inv = 1.0 / n
+        gx, gy, gz = sgx * inv, sgy * inv, sgz * inv
+        ax, ay, az = sax * inv, say * inv, saz * inv
+        a2 = ax * ax + ay * ay + az * az
+        anorm = math.sqrt(a2)
+        spread = sa2 * inv - a2
+        rate_limit = p.rest_rate_threshold + math.sqrt(3.0) * p.gyro_bias_max
+        if (gx * gx + gy * gy + gz * gz > rate_limit * rate_limit
+                or abs(anorm - self._g) > p.rest_accel_threshold
+                or spread > p.rest_accel_threshold ** 2):
+            self._diverged_for = 0.0
+            return False
+        # world z of R(q) ā (third row of the rotation matrix)
+        qw, qx, qy, qz = self._q
+        up = (2.0 * (qx * qz - qw * qy) * ax + 2.0 * (qy * qz + qw * qx) * ay
+              + (1.0 - 2.0 * (qx * qx + qy * qy)) * az)
+        if up >= self._cos_realign * anorm:
+            self._diverged_for = 0.0
+            return False
+        self._diverged_for += span
+        return self._diverged_for >= self._realign_time
 
     def _correct(self) -> None:
         """Kalman predict + gravity (+ rest) update over the finished interval; apply it."""

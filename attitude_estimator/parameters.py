@@ -114,6 +114,17 @@ class EstimatorParameters:
                                     "the rest bias measurement (added to the gyro noise)",
                                     "rad/s", 0.0, 1.0)
 
+    # --- gross-error recovery ---------------------------------------------------------------
+    realign_angle: float = _field(math.radians(30.0), "Gross-error recovery: while the sensor "
+                                  "is quasi-static, a disagreement between its specific force "
+                                  "and the estimated vertical larger than this means the "
+                                  "estimate is wrong (e.g. started upside down, garbage in)",
+                                  "rad", math.radians(10.0), math.pi)
+    realign_time: float = _field(0.5, "Gross-error recovery: how long the disagreement must "
+                                 "persist before the tilt is re-aligned from the "
+                                 "accelerometer (heading kept, bias re-learnt)",
+                                 "s", 0.05, 60.0)
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)

@@ -115,7 +115,7 @@ def inverse(q: ArrayLike) -> Array:
 
 def _pure(v: Array) -> Array:
     """Embed a 3-vector as the pure quaternion ``(0, v)``."""
-    return np.concatenate([np.zeros(v.shape[:-1] + (1,)), v], axis=-1)
+    return np.concatenate([np.zeros((*v.shape[:-1], 1)), v], axis=-1)
 
 
 def rotate(q: ArrayLike, v: ArrayLike) -> Array:
@@ -267,7 +267,10 @@ def to_euler(q: ArrayLike) -> tuple[Array | float, Array | float, Array | float]
 
 
 def from_euler(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike) -> Array:
-    """``(roll, pitch, yaw)`` in rad → ``q_z(yaw) ⊗ q_y(pitch) ⊗ q_x(roll)`` (see :func:`to_euler`)."""
+    """``(roll, pitch, yaw)`` in rad → ``q_z(yaw) ⊗ q_y(pitch) ⊗ q_x(roll)``.
+
+    The inverse of :func:`to_euler`.
+    """
     roll, pitch, yaw = (np.asarray(a, dtype=np.float64) for a in (roll, pitch, yaw))
     if not all(np.all(np.isfinite(a)) for a in (roll, pitch, yaw)):
         raise ValueError("euler angles contain NaN or Inf")

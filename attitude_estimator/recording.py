@@ -48,7 +48,8 @@ class Recording:
         n = len(self.stamps)
         if self.gyro.shape != (n, 3) or self.accel.shape != (n, 3):
             raise ValueError(
-                f"{self.name}: gyro/accel must be ({n}, 3), got {self.gyro.shape}/{self.accel.shape}"
+                f"{self.name}: gyro/accel must be ({n}, 3), "
+                f"got {self.gyro.shape}/{self.accel.shape}"
             )
         if self.reference is not None and self.reference.shape != (n, 4):
             raise ValueError(f"{self.name}: reference must be ({n}, 4), got {self.reference.shape}")

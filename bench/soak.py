@@ -15,7 +15,10 @@ Reported:
 * RSS growth: VmRSS (``/proc/PID/status``) at the end − VmRSS after the warm-up (first 20 %
   of the run, at most 60 s), and the maximum;
 * CPU: node utime + stime over the run (% of one core, µs per message);
-* loss: good messages sent whose stamp never came back on ``attitude``, %;
+* loss: good messages sent whose stamp never came back on ``attitude``, %; the node's own
+  ``/diagnostics`` counts (received, published) tell whether a loss happened at the node's
+  best-effort input or between its reliable output (keep-last ``attitude_qos_depth``) and the
+  collector;
 * outputs from malformed input (a stamp not among the good ones, or one output twice), and
   invalid outputs (non-finite or non-unit quaternions): both must be 0;
 * recovery: from the start of the clean phase, time until the output stays within 1° of level,
@@ -136,7 +139,7 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
         while clean.poll() is None:
             collect(0.1)
         collect(0.5)
-        clean.stdout.read()
+        clean_summary = json.loads(clean.stdout.read().strip().splitlines()[-1])
         alive = node.poll() is None
         rss_end = rss_bytes(node.pid) if alive else 0
         collect(1.0)  # one more diagnostics period
@@ -181,6 +184,10 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
         "final_tilt_deg": phase[-1][1] if phase else None,
         "recovery_first_tilts_deg": [t for _, t in phase[:5]],
         "alive": alive, "exit_code": code, "diagnostics": diagnostics.values,
+        # where a loss happened: node input (DDS best effort) or node → collector
+        "sent_total": summary["sent"] + clean_summary["sent"],
+        "node_received": int(diagnostics.values.get("received", -1)),
+        "node_published": int(diagnostics.values.get("published", -1)),
     }
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import glob
 import sys
 import time
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -82,7 +83,7 @@ def filterpy_us(n: int = 5000) -> tuple[float, float]:
 
 def main() -> None:
     path = sys.argv[1] if len(sys.argv) > 1 else sorted(
-        glob.glob("/work/shared/datasets/broad/*.hdf5"))[0]
+        glob.glob(str(Path(__file__).resolve().parents[2] / "shared/datasets/broad/*.hdf5")))[0]
     stamps, gyro, accel = _load(path)
     p = EstimatorParameters()
     print(f"{path}: {len(stamps)} samples")

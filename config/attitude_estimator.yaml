@@ -82,6 +82,13 @@
     # Allowance for residual motion in the rest bias measurement (added to the gyro noise) [rad/s];
     # 0 ≤ value ≤ 1 rad/s
     rest_rate_sigma: 0.0008726646259971648
+    # Gross-error recovery: while the sensor is quasi-static, a disagreement between its specific
+    # force and the estimated vertical larger than this means the estimate is wrong (e.g. started
+    # upside down, garbage in) [rad]; 0.174533 ≤ value ≤ 3.14159 rad
+    realign_angle: 0.5235987755982988
+    # Gross-error recovery: how long the disagreement must persist before the tilt is re-aligned
+    # from the accelerometer (heading kept, bias re-learnt) [s]; 0.05 ≤ value ≤ 60 s
+    realign_time: 0.5
     # ---- node ----------------------------------------------------------------------------------
     # frame_id of the outputs; empty = the input's frame_id
     frame_id: ""

@@ -10,8 +10,17 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
+
+DATASETS = Path(
+    os.environ.get(
+        "ATTITUDE_ESTIMATOR_DATASETS", Path(__file__).resolve().parents[2] / "shared" / "datasets"
+    )
+)
+"""The project's shared datasets (BROAD trials, PX4 logs): ``shared/datasets`` beside the
+repository, as in the workspace and in CI; override with ``ATTITUDE_ESTIMATOR_DATASETS``."""
 
 
 def _require_isolation() -> None:

@@ -10,6 +10,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import DATASETS
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -21,7 +22,7 @@ from attitude_estimator.datasets import load as load_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 BAGS = ROOT / "bags"
-DATA = Path("/work/shared/datasets")
+DATA = DATASETS
 if not DATA.is_dir():
     DATA = ROOT.parent / "shared" / "datasets"
 TS = get_typestore(Stores.ROS2_JAZZY)

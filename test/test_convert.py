@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import h5py
 import numpy as np
 import pytest
+from conftest import DATASETS
 from pyulog import ULog
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
@@ -20,7 +21,7 @@ from attitude_estimator.bagio import load_bag
 from attitude_estimator.estimator import estimate_batch
 from attitude_estimator.parameters import EstimatorParameters
 
-DATA = Path("/work/shared/datasets")
+DATA = DATASETS
 if not DATA.is_dir():  # CI keeps a copy of shared/ beside the clone
     DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets"
 PX4_LOGS = ("sample_log_small", "sample_appended_multiple")

@@ -7,11 +7,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import DATASETS
 
 from attitude_estimator import datasets
 from attitude_estimator.datasets import DatasetError
 
-BROAD = Path("/work/shared/datasets/broad")
+BROAD = DATASETS / "broad"
 TRIAL = BROAD / "02_undisturbed_slow_rotation_B.hdf5"
 RATE = 285.7142857142857
 

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import DATASETS
 
 from attitude_estimator import quaternion as quat
 from attitude_estimator.datasets import load_broad
@@ -14,7 +14,7 @@ from attitude_estimator.estimator import AttitudeEstimator, Outcome, estimate_ba
 from attitude_estimator.metrics import inclination_error
 from attitude_estimator.parameters import STANDARD_GRAVITY, EstimatorParameters
 
-BROAD = Path("/work/shared/datasets/broad")
+BROAD = DATASETS / "broad"
 G = STANDARD_GRAVITY
 RATE = 400.0
 
@@ -396,7 +396,7 @@ def test_px4_roll_pitch_match_ekf2(log: str) -> None:
     """Defaults on real PX4 IMU data: inclination within 0.15° RMS of PX4's own EKF2."""
     from attitude_estimator.convert import read_px4
 
-    samples = read_px4(Path("/work/shared/datasets/px4") / log)
+    samples = read_px4((DATASETS / "px4") / log)
     t = samples.imu_ns / 1e9
     res = estimate_batch(t, samples.gyro, samples.accel)
     t_ref = samples.reference_ns / 1e9
@@ -404,3 +404,29 @@ def test_px4_roll_pitch_match_ekf2(log: str) -> None:
     late = t_ref > t[0] + 1.0  # EKF2 was converged before the log started; give ours 1 s
     err = np.degrees(inclination_error(res.quaternions[idx][late], samples.reference[late]))
     assert np.sqrt(np.nanmean(err ** 2)) < 0.15  # measured 0.07° and 0.09°
+
+
+def test_upside_down_start_realigns_after_turning_over() -> None:
+    """Initialised inverted, then level: the linearised EKF alone would stay 180° off; the
+    gross-error check re-aligns the tilt within realign_time (+ one correction interval)."""
+    params = EstimatorParameters()
+    est = AttitudeEstimator(params)
+    assert est.update(0.005, 0.0, 0.0, 0.0, 0.0, 0.0, -G) is Outcome.INITIALISED
+    t, recovered_at = 0.005, None
+    for _ in range(600):
+        t += 0.005
+        est.update(t, 0.0, 0.0, 0.0, 0.0, 0.0, G)
+        up = quat.rotate(np.array(est.quaternion), [0.0, 0.0, 1.0])
+        if recovered_at is None and up[2] > np.cos(np.radians(1.0)):
+            recovered_at = t
+    assert est.realignments == 1
+    assert recovered_at is not None
+    assert recovered_at < params.realign_time + 2.0 / params.correction_rate + 0.01
+
+
+def test_no_realignment_on_real_fast_motion() -> None:
+    rec = load_broad(BROAD / "07_undisturbed_fast_rotation_B.hdf5")
+    est = AttitudeEstimator()
+    for k in range(len(rec)):
+        est.update(rec.stamps[k], *rec.gyro[k], *rec.accel[k])
+    assert est.realignments == 0

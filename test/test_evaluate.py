@@ -13,13 +13,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import DATASETS
 
 from attitude_estimator import datasets, metrics, peers, plots
 from attitude_estimator import quaternion as quat
 from attitude_estimator.recording import Recording
 
 REPO = Path(__file__).resolve().parents[1]
-TRIAL = Path("/work/shared/datasets/broad/02_undisturbed_slow_rotation_B.hdf5")
+TRIAL = DATASETS / "broad" / "02_undisturbed_slow_rotation_B.hdf5"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # Runs the module as `-m` would, with rclpy made unimportable: proves the CLI is ROS-free.
 ROS_FREE = ("import runpy, sys; sys.modules['rclpy'] = None; sys.argv[0] = 'evaluate'; "
@@ -205,7 +206,7 @@ def test_px4_bag_reports_roll_pitch(tmp_path: Path) -> None:
     from attitude_estimator import convert
 
     bag = tmp_path / "px4_small"
-    convert.convert("px4", "/work/shared/datasets/px4/sample_log_small.ulg", bag)
+    convert.convert("px4", DATASETS / "px4" / "sample_log_small.ulg", bag)
     result = run_cli(bag, "--json", tmp_path / "r.json")
     assert result.returncode == 0, result.stderr
     entry = json.loads((tmp_path / "r.json").read_text())["trials"]["px4_small"]

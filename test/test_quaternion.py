@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 
@@ -160,7 +161,8 @@ def test_exponential_integrator_is_exact_for_constant_rate():
 
 
 def test_body_rates_multiply_on_the_right():
-    """ROS convention: a body rate about the sensor x-axis, after yawing 90°, turns about world y."""
+    """ROS convention: a body rate about the sensor x-axis, after yawing 90°, turns about
+    world y."""
     q0 = Q.from_axis_angle([0, 0, 1], np.pi / 2)  # sensor x points along world y
     q1 = Q.integrate_exponential(q0, [1.0, 0, 0], 0.1)  # 0.1 rad about the sensor x-axis
     world_step = Q.multiply(q1, Q.conjugate(q0))  # rotation applied in the world frame
@@ -170,10 +172,11 @@ def test_body_rates_multiply_on_the_right():
 
 
 def test_paper_convention_is_the_conjugate():
-    """The paper's eq. 1.10 exp(½ωΔt) ⊗ q on the inertial→body quaternion equals ours, conjugated."""
+    """The paper's eq. 1.10, exp(½ωΔt) ⊗ q on the inertial→body quaternion, equals ours
+    conjugated."""
     q = Q.from_euler(0.1, 0.2, 0.3)  # sensor → world
     omega, dt = np.array([0.5, -0.2, 0.9]), 0.01
-    paper = Q.multiply(Q.exp(-0.5 * omega * dt), Q.conjugate(q))  # q_paper = q*, rates sign as in q̇*
+    paper = Q.multiply(Q.exp(-0.5 * omega * dt), Q.conjugate(q))  # q_paper = q*
     assert np.allclose(Q.conjugate(paper), Q.integrate_exponential(q, omega, dt), atol=1e-15)
 
 
@@ -190,7 +193,7 @@ def test_first_order_error_grows_with_dt_and_shows_its_order():
     (renormalising the first-order step makes it second-order for a constant rate)."""
     dts = [0.04, 0.02, 0.01, 0.005]
     errors = [_first_order_error(dt) for dt in dts]
-    assert all(a > b for a, b in zip(errors, errors[1:], strict=False))
+    assert all(a > b for a, b in itertools.pairwise(errors))
     order = np.polyfit(np.log(dts), np.log(errors), 1)[0]
     assert 1.8 < order < 2.2, (errors, order)
 

@@ -43,6 +43,8 @@ REJECTIONS = {Outcome.NON_FINITE, Outcome.ACCEL_ZERO, Outcome.ACCEL_RANGE, Outco
               Outcome.STALE_STAMP, Outcome.ZERO_STAMP}
 
 weird = st.one_of(st.sampled_from(BAD), st.floats(allow_nan=True, allow_infinity=True))
+# corrupted beyond any physical reading: non-finite, huge, subnormal, zero
+absurd = st.one_of(st.sampled_from(BAD), st.floats(min_value=1e3), st.floats(max_value=-1e3))
 gyro_field = st.one_of(st.floats(-5.0, 5.0), st.floats(-5.0, 5.0), st.floats(-5.0, 5.0), weird)
 accel_field = st.one_of(st.floats(-30.0, 30.0), st.floats(-30.0, 30.0), weird)
 step = st.one_of(
@@ -166,9 +168,12 @@ def test_fuzzed_stream_keeps_invariants_and_recovers(use_ekf: bool, samples: lis
 
 
 @settings(max_examples=100, deadline=None)
-@given(bad=st.lists(st.tuples(st.integers(0, 5), weird), min_size=1, max_size=40))
+@given(bad=st.lists(st.tuples(st.integers(0, 5), absurd), min_size=1, max_size=40))
 def test_alternating_good_and_bad_samples(bad: list) -> None:
-    """Good level samples interleaved with samples that have one corrupted field."""
+    """Good level samples interleaved with samples that have one corrupted field.
+
+    (Physically plausible but wrong readings are motion, not corruption: the stream fuzz above
+    covers them with arbitrary rates and specific forces.)"""
     est = AttitudeEstimator(EstimatorParameters())
     t = 50.0
     for field_index, value in bad:
