@@ -59,14 +59,17 @@ class GravityEkf:
     """Covariance, measurements and rest detection of the error-state EKF."""
 
     def __init__(self, params: EstimatorParameters) -> None:
-        p = params
-        self.params = p
-        self._qg = p.gyro_noise_density ** 2
-        self._qb = p.gyro_bias_random_walk ** 2
+        self.params = params
+        self.configure()
         self._kf = KalmanFilter(dim_x=6, dim_z=2)
         self._kf.H = _H_GRAVITY.copy()
         self._zero_x = np.zeros((6, 1))
         self.reset()
+
+    def configure(self) -> None:
+        """Derived noise constants from ``self.params`` (also after a parameter change)."""
+        self._qg = self.params.gyro_noise_density ** 2
+        self._qb = self.params.gyro_bias_random_walk ** 2
 
     def reset(self) -> None:
         """Prior: tilt ``init_tilt_sigma``, heading unknown (σ = π), bias from the parameters."""

@@ -104,7 +104,31 @@ class AttitudeEstimator:
     """Causal attitude estimator fed one IMU sample at a time (see module docstring)."""
 
     def __init__(self, params: EstimatorParameters | None = None) -> None:
-        self.params = p = params if params is not None else EstimatorParameters()
+        self._configure(params if params is not None else EstimatorParameters())
+        self._filter = GravityEkf(self.params)
+        self.counts: dict[str, int] = {o.value: 0 for o in Outcome}
+        self.reset()
+        self.counts = {o.value: 0 for o in Outcome}
+        self.realignments = 0  # gross-error recoveries (see _diverged)
+
+    def set_parameters(self, params: EstimatorParameters) -> bool:
+        """Switch to ``params`` keeping the state (orientation, bias, covariance, filters).
+
+        Returns True. The new values apply from the next sample; a change of ``world_frame``
+        only changes how the orientation is reported (the state is ENU inside). Noise
+        densities and thresholds take effect at the next correction.
+        """
+        switched_on = params.use_ekf and not self.params.use_ekf
+        self._configure(params)
+        self._filter.params = params
+        self._filter.configure()
+        if switched_on and self.initialised:  # the gravity low-pass was idle: restart it level
+            self._lp = (0.0, 0.0, self._g, 0.0, 0.0, self._g)
+        return True
+
+    def _configure(self, params: EstimatorParameters) -> None:
+        """Derived constants of the hot path (from the validated parameters)."""
+        self.params = p = params
         self._ekf = p.use_ekf
         self._exponential = p.integrator == "exponential"
         self._min_a2 = p.min_accel * p.min_accel
@@ -122,11 +146,6 @@ class AttitudeEstimator:
         self._g = p.gravity
         self._corr_interval = 1.0 / p.correction_rate
         self._inv_tau_stage = 2.0 / p.accel_lowpass_tau if p.accel_lowpass_tau > 0 else 1e300
-        self._filter = GravityEkf(p)
-        self.counts: dict[str, int] = {o.value: 0 for o in Outcome}
-        self.reset()
-        self.counts = {o.value: 0 for o in Outcome}
-        self.realignments = 0  # gross-error recoveries (see _diverged)
 
     # ----------------------------------------------------------------------------- state
     def reset(self) -> None:

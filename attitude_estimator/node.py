@@ -330,20 +330,11 @@ class AttitudeEstimatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_estimator_parameters(self, new: EstimatorParameters) -> None:
-        """Hand ``new`` to the running estimator (``set_parameters`` keeps the state where the
-        core can); without that method, start a fresh estimator (counts carried over)."""
+        """Hand ``new`` to the running estimator, which keeps its state."""
         old = self.estimator_parameters
         changed = [f for f in self._estimator_fields if getattr(old, f) != getattr(new, f)]
         self.estimator_parameters = new
-        setter = getattr(self.estimator, "set_parameters", None)
-        if setter is not None:
-            kept = setter(new) is not False
-        else:
-            counts = self.estimator.counts
-            self.estimator = AttitudeEstimator(new)
-            self.estimator.counts = counts
-            self._last_stamp = None
-            kept = False
+        kept = self.estimator.set_parameters(new)
         self.get_logger().info(
             f"estimator parameters changed ({', '.join(sorted(changed)) or 'none'}); "
             + ("state kept" if kept else "state reset, re-initialising from the next sample"))

@@ -430,3 +430,19 @@ def test_no_realignment_on_real_fast_motion() -> None:
     for k in range(len(rec)):
         est.update(rec.stamps[k], *rec.gyro[k], *rec.accel[k])
     assert est.realignments == 0
+
+
+def test_set_parameters_keeps_the_state() -> None:
+    est = AttitudeEstimator()
+    t = 1.0
+    for _ in range(800):
+        t += 0.005
+        est.update(t, 0.01, 0.0, 0.3, 0.0, 0.0, G)
+    q, bias, cov = est.quaternion, est.gyro_bias, est.covariance()
+    assert est.set_parameters(est.params.replace(gyro_noise_density=0.01, world_frame="ned"))
+    assert est.gyro_bias == bias and est.initialised
+    ned = np.array(est.quaternion)
+    enu_back = quat.multiply(quat.conjugate([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0]), ned)
+    assert np.allclose(enu_back, q, atol=1e-12) or np.allclose(enu_back, -np.array(q), atol=1e-12)
+    assert est.update(t + 0.005, 0.01, 0.0, 0.3, 0.0, 0.0, G) is Outcome.USED
+    assert not np.allclose(est.covariance(), cov)  # the new noise density is in use
