@@ -175,8 +175,9 @@ class GravityEkf:
         return (mgx, mgy, mgz) if self.at_rest else None
 
     def correct(self, acc: tuple[float, ...], mot: tuple, gravity_lp: tuple[float, float, float],
-                bias: tuple[float, float, float], hold: bool = False):
-        """Predict over the interval, fuse gravity (and the rest bias); ``hold`` skips gravity.
+                bias: tuple[float, float, float], hold: bool = False, trusted: bool = False):
+        """Predict over the interval, fuse gravity (and the rest bias); ``hold`` skips gravity,
+        ``trusted`` (a quasi-static interval) skips the soft innovation gate.
 
         Returns ``((δθ, δθ + Λ₁δb, δθ + Λ₂δb), new_bias)``: the rotation vectors (rad, world
         frame) to apply to ``q`` and to the two low-pass stages, and the corrected, clipped
@@ -223,7 +224,8 @@ class GravityEkf:
             s00, s01, s11 = S[0, 0] + r, S[0, 1], S[1, 1] + r
             d2 = (s11 * zx * zx - 2.0 * s01 * zx * zy + s00 * zy * zy) / (s00 * s11 - s01 * s01)
             gate2 = p.innovation_gate ** 2
-            if d2 > gate2:  # soft gate: inflate the noise so the innovation sits at the gate
+            if d2 > gate2 and not trusted:  # soft gate: inflate the noise so the innovation
+                # sits at the gate; not when the interval was quasi-static (then ā is gravity)
                 r *= d2 / gate2
             kf.update(np.array([[zx], [zy]]), R=np.eye(2) * r, H=H)
             fused = True

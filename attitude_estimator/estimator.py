@@ -163,6 +163,7 @@ class AttitudeEstimator:
         self._lp_n = 1.0
         self._since_init = 0.0
         self._diverged_for = 0.0
+        self._quasi_static = False
         self._episode_lp: tuple[float, ...] | None = None
         self._rejected_lp: tuple[float, ...] | None = None
         self._shock_dv = (0.0, 0.0, 0.0)
@@ -204,6 +205,7 @@ class AttitudeEstimator:
         self._lp_n = 1.0
         self._since_init = 0.0
         self._diverged_for = 0.0
+        self._quasi_static = False
         self._episode_lp: tuple[float, ...] | None = None
         self._rejected_lp: tuple[float, ...] | None = None
         self._shock_dv = (0.0, 0.0, 0.0)
@@ -450,8 +452,9 @@ class AttitudeEstimator:
 
     def _diverged(self, span: float) -> bool:
         """Gross-error check on the finished interval: True once the sensor has been
-        quasi-static for ``realign_time`` while its mean specific force, rotated into the world
-        frame, disagrees with the estimated vertical by more than ``realign_angle``.
+        quasi-static for ``realign_time`` (one interval during ``init_time``) while its mean
+        specific force, rotated into the world frame, disagrees with the estimated vertical by
+        more than ``realign_angle``.
 
         Quasi-static: mean rate below ``rest_rate_threshold`` plus the largest bias the filter
         may hold (the bias itself may be what went wrong), ``||ā| − g|`` and the specific-force
@@ -470,9 +473,10 @@ class AttitudeEstimator:
         anorm = math.sqrt(a2)
         spread = sa2 * inv - a2
         rate_limit = p.rest_rate_threshold + math.sqrt(3.0) * p.gyro_bias_max
-        if (gx * gx + gy * gy + gz * gz > rate_limit * rate_limit
-                or abs(anorm - self._g) > p.rest_accel_threshold
-                or spread > p.rest_accel_threshold ** 2):
+        self._quasi_static = not (gx * gx + gy * gy + gz * gz > rate_limit * rate_limit
+                                  or abs(anorm - self._g) > p.rest_accel_threshold
+                                  or spread > p.rest_accel_threshold ** 2)
+        if not self._quasi_static:
             self._diverged_for = 0.0
             return False
         # world z of R(q) ā (third row of the rotation matrix)
@@ -483,7 +487,9 @@ class AttitudeEstimator:
             self._diverged_for = 0.0
             return False
         self._diverged_for += span
-        return self._diverged_for >= self._realign_time
+        # during init_time nothing has been learnt yet: one quasi-static interval that
+        # contradicts the alignment (a bad first sample) is enough to align again
+        return self._diverged_for >= self._realign_time or self._since_init < self._init_time
 
     def _correct(self) -> None:
         """Kalman predict + gravity (+ rest) update over the finished interval; apply it."""
@@ -494,7 +500,7 @@ class AttitudeEstimator:
         if d is not None:  # without the samples of rejected episodes
             gravity = (l2x - d[3], l2y - d[4], l2z - d[5])
         dtheta, dbias = f.correct(self._acc, self._mot, gravity, self._bias,
-                                  hold=self._shock_hold)
+                                  hold=self._shock_hold, trusted=self._quasi_static)
         self.at_rest = f.at_rest
         self.gating_active = f.gating_active
         self._clear_interval()
