@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import signal
 import sys
 import time
@@ -40,10 +41,19 @@ class PlaybackSummary:
     published: dict[str, int] = field(default_factory=dict)
 
 
+_MSGTYPE = re.compile(r"(?P<package>[a-z][a-z0-9_]*)/msg/(?P<name>[A-Z][A-Za-z0-9]*)")
+
+
 def message_class(msgtype: str) -> type:
-    """``"sensor_msgs/msg/Imu"`` → the Python class ``sensor_msgs.msg.Imu``."""
-    package, _, name = msgtype.rpartition("/")
-    package = package.replace("/", ".")
+    """``"sensor_msgs/msg/Imu"`` → the Python class ``sensor_msgs.msg.Imu``.
+
+    Only names of the form ``<package>/msg/<Name>`` (identifiers) are accepted: the type comes
+    from the bag file, and nothing but a ROS message module may be imported because of it.
+    """
+    match = _MSGTYPE.fullmatch(msgtype)
+    if match is None:
+        raise BagError(f"message type {msgtype!r} is not of the form <package>/msg/<Name>")
+    package, name = f"{match['package']}.msg", match["name"]
     try:
         return getattr(importlib.import_module(package), name)
     except (ImportError, AttributeError):

@@ -228,3 +228,14 @@ def test_record_cli_errors_are_one_line(tmp_path: Path) -> None:
         assert result.returncode == 1, (args, result.stderr)
         assert "Traceback" not in result.stderr and text in result.stderr
         assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_message_types_from_a_bag_only_import_ros_message_modules():
+    """The type names come from the bag file: only <package>/msg/<Name> may be imported."""
+    from sensor_msgs.msg import Imu
+
+    assert replay.message_class("sensor_msgs/msg/Imu") is Imu
+    for bad in ("os.path/msg/X", "subprocess/Popen", "../x/msg/Y", "os/msg/system; rm",
+                "sensor_msgs/srv/SetCameraInfo"):
+        with pytest.raises(replay.BagError):
+            replay.message_class(bad)
