@@ -158,8 +158,12 @@ class AttitudeEstimator:
         self._lat = (1.0, 0.0, 0.0, 0.0)
         self._bias = (0.0, 0.0, 0.0)
         self._filter.reset()
-        self._clear_interval()
-        self._lp = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._restart_low_pass(0.0)
+
+    def _restart_low_pass(self, anorm: float) -> None:
+        """Gravity low-pass (level, magnitude ``anorm``), shock-episode and gross-error
+        trackers and the interval sums back to their start (on reset and re-alignment)."""
+        self._lp = (0.0, 0.0, anorm, 0.0, 0.0, anorm)
         self._lp_n = 1.0
         self._since_init = 0.0
         self._diverged_for = 0.0
@@ -171,6 +175,7 @@ class AttitudeEstimator:
         self._shock_ref = (0.0, 0.0, 0.0)
         self._shock_hold = False
         self._in_shock = False
+        self._clear_interval()
 
     def _clear_interval(self) -> None:
         # T, then Σ q_i q_j Δt for (xx, yy, zz, xy, xz, yz, wx, wy, wz), then motion sums
@@ -200,20 +205,7 @@ class AttitudeEstimator:
         if not keep_bias:
             self._bias = (0.0, 0.0, 0.0)
         self._filter.initialise(keep_bias)
-        anorm = math.sqrt(ax * ax + ay * ay + az * az)
-        self._lp = (0.0, 0.0, anorm, 0.0, 0.0, anorm)
-        self._lp_n = 1.0
-        self._since_init = 0.0
-        self._diverged_for = 0.0
-        self._quasi_static = False
-        self._episode_lp: tuple[float, ...] | None = None
-        self._rejected_lp: tuple[float, ...] | None = None
-        self._shock_dv = (0.0, 0.0, 0.0)
-        self._shock_quiet = 0.0
-        self._shock_ref = (0.0, 0.0, 0.0)
-        self._shock_hold = False
-        self._in_shock = False
-        self._clear_interval()
+        self._restart_low_pass(math.sqrt(ax * ax + ay * ay + az * az))
         self.at_rest = False
         self.gating_active = False
 
