@@ -78,7 +78,7 @@
     rest_accel_threshold: 0.5
     # Time the rest conditions must hold before the bias is updated from the gyro [s]; 0 ≤ value ≤
     # 60 s
-    rest_min_time: 1.5
+    rest_min_time: 1.0
     # Allowance for residual motion in the rest bias measurement (added to the gyro noise) [rad/s];
     # 0 ≤ value ≤ 1 rad/s
     rest_rate_sigma: 0.0008726646259971648
