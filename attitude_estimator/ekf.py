@@ -40,7 +40,8 @@ from numpy.typing import NDArray
 
 from .parameters import EstimatorParameters
 
-_REST_REFERENCE_TAU = 0.5  # s: slow reference the rest detector compares each interval with
+_REST_REFERENCE_TAU = 0.25  # s: slow reference the rest detector compares each interval with
+_REST_SNAP = 10.0  # × rest thresholds: a larger jump of the interval mean restarts the reference
 _H_GRAVITY = np.array([[0.0, -1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BIAS = np.hstack([np.zeros((3, 3)), np.eye(3)])
 
@@ -159,7 +160,13 @@ class GravityEkf:
         var_g = max(sg2 * inv - (mgx * mgx + mgy * mgy + mgz * mgz), 0.0)
         var_a = max(sa2 * inv - (max_ * max_ + may * may + maz * maz), 0.0)
         ref = self._rest_ref
-        if ref is None:
+        snap_g = (_REST_SNAP * p.rest_rate_threshold) ** 2
+        snap_a = (_REST_SNAP * p.rest_accel_threshold) ** 2
+        if ref is None or (
+                (mgx - ref[0]) ** 2 + (mgy - ref[1]) ** 2 + (mgz - ref[2]) ** 2 > snap_g
+                or (max_ - ref[3]) ** 2 + (may - ref[4]) ** 2 + (maz - ref[5]) ** 2 > snap_a):
+            # first interval, or a change far beyond the thresholds (a jolt, a turn): start the
+            # reference afresh instead of letting it decay from the transient
             ref = (mgx, mgy, mgz, max_, may, maz)
         k = min(1.0, T / _REST_REFERENCE_TAU)
         ref = tuple(r + k * (m - r) for r, m in zip(ref, (mgx, mgy, mgz, max_, may, maz),
