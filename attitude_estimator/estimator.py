@@ -88,6 +88,17 @@ _ACCEPTED = frozenset({Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome
 _USED, _INITIALISED, _RESET, _GAP = Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP
 
 
+def _enu_to_ned(w, x, y, z):
+    """``r ⊗ q`` with ``r = (0, √½, √½, 0)`` (ENU → NED): floats or arrays, component-wise."""
+    s = _SQRT_HALF
+    return (s * (-x - y), s * (w + z), s * (w - z), s * (y - x))
+
+
+def _covariance_enu_to_ned(cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    """World-frame covariance (3×3, or a stack of them) from ENU into NED axes."""
+    return _ENU_TO_NED @ cov @ _ENU_TO_NED.T
+
+
 def _tilt_quaternion(ax: float, ay: float, az: float) -> tuple[float, float, float, float]:
     """Sensor → ENU orientation with yaw 0 whose roll/pitch make ``a`` point up.
 
@@ -213,10 +224,7 @@ class AttitudeEstimator:
     def quaternion(self) -> tuple[float, float, float, float]:
         """Orientation (w, x, y, z), sensor → world (ENU, or NED if selected)."""
         if self.params.world_frame == "ned":
-            w, x, y, z = self._out
-            # r ⊗ q with r = (0, √½, √½, 0)
-            s = _SQRT_HALF
-            return (s * (-x - y), s * (w + z), s * (w - z), s * (y - x))
+            return _enu_to_ned(*self._out)
         return self._out
 
     @property
@@ -228,7 +236,7 @@ class AttitudeEstimator:
         """3×3 covariance (rad²) of the orientation error in the world frame, now."""
         cov = self._filter.attitude_covariance(self._acc)
         if self.params.world_frame == "ned":
-            return _ENU_TO_NED @ cov @ _ENU_TO_NED.T
+            return _covariance_enu_to_ned(cov)
         return cov
 
     # ----------------------------------------------------------------------------- update
@@ -606,8 +614,6 @@ def estimate_batch(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
         biases[start:stop] = bias
         cov[start:stop] = filt.attitude_covariances(snaps)
     if est.params.world_frame == "ned":
-        s = _SQRT_HALF
-        w, x, y, z = q.T
-        q = np.stack([s * (-x - y), s * (w + z), s * (w - z), s * (y - x)], axis=-1)
-        cov = _ENU_TO_NED @ cov @ _ENU_TO_NED.T
+        q = np.stack(_enu_to_ned(*q.T), axis=-1)
+        cov = _covariance_enu_to_ned(cov)
     return BatchResult(q, cov, outcomes, biases)

@@ -108,9 +108,8 @@ class AttitudeEstimatorNode(Node):
         for name, default, descriptor in parameter_declarations():
             self.declare_parameter(name, default, descriptor)
         self._estimator_fields = frozenset(estimator_field_names())
-        p = EstimatorParameters(**{n: self._value(n) for n in self._estimator_fields})
-        self.estimator_parameters = p
-        self.estimator = AttitudeEstimator(p)
+        self.estimator = AttitudeEstimator(
+            EstimatorParameters(**{n: self._value(n) for n in self._estimator_fields}))
         self._node_counts = dict.fromkeys(_NODE_COUNTS, 0)
         self._frame_override = self._value("frame_id")
         self._decimation = self._value("publish_decimation")
@@ -144,6 +143,7 @@ class AttitudeEstimatorNode(Node):
         self._diag_time = time.monotonic()
         self.create_timer(self._value("diagnostics_period"), self.publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        p = self.estimator.params
         self.get_logger().info(
             f"estimating attitude from {self.subscription.topic_name} "
             f"({self._value('qos_reliability')}, depth {qos.depth}) to "
@@ -333,11 +333,14 @@ class AttitudeEstimatorNode(Node):
         """Hand ``new`` to the running estimator, which keeps its state."""
         old = self.estimator_parameters
         changed = [f for f in self._estimator_fields if getattr(old, f) != getattr(new, f)]
-        self.estimator_parameters = new
-        kept = self.estimator.set_parameters(new)
+        self.estimator.set_parameters(new)
         self.get_logger().info(
-            f"estimator parameters changed ({', '.join(sorted(changed)) or 'none'}); "
-            + ("state kept" if kept else "state reset, re-initialising from the next sample"))
+            f"estimator parameters changed ({', '.join(sorted(changed)) or 'none'}); state kept")
+
+    @property
+    def estimator_parameters(self) -> EstimatorParameters:
+        """The estimator's current (validated) parameters."""
+        return self.estimator.params
 
     def _apply_node_parameter(self, name: str, value: Any) -> None:
         if name == "frame_id":

@@ -341,27 +341,21 @@ def rate_label(rate: float) -> str:
 def bench_core(trials: int, repeats: int) -> dict:
     """µs per ``update`` (EKF on/off) on the first trial; offline samples/s on ``trials``."""
     sys.path.insert(0, str(ROOT))
+    from tune_core import per_sample_us  # bench/ is on sys.path: the one core-timing loop
+
     from attitude_estimator.datasets import load_broad
-    from attitude_estimator.estimator import AttitudeEstimator, estimate_batch
+    from attitude_estimator.estimator import estimate_batch
     from attitude_estimator.metrics import evaluate_trial
     from attitude_estimator.parameters import EstimatorParameters
 
     files = sorted(BROAD.glob("*.hdf5"))[:trials]
     recordings = [load_broad(f) for f in files]
     rec = recordings[0]
-    rows = list(zip(rec.stamps.tolist(), rec.gyro.tolist(), rec.accel.tolist(), strict=True))
-    result: dict = {"trial": rec.name, "samples": len(rows)}
+    result: dict = {"trial": rec.name, "samples": len(rec)}
     for use_ekf in (True, False):
         params = EstimatorParameters().replace(use_ekf=use_ekf)
-        best = float("inf")
-        for _ in range(repeats):
-            est = AttitudeEstimator(params)
-            update = est.update
-            t = time.perf_counter()
-            for stamp, (gx, gy, gz), (ax, ay, az) in rows:
-                update(stamp, gx, gy, gz, ax, ay, az)
-            best = min(best, time.perf_counter() - t)
-        result[f"update_us_ekf_{'on' if use_ekf else 'off'}"] = 1e6 * best / len(rows)
+        result[f"update_us_ekf_{'on' if use_ekf else 'off'}"] = per_sample_us(
+            rec.stamps, rec.gyro, rec.accel, params, repeats)
     params = EstimatorParameters()
     t = time.perf_counter()
     errors = []

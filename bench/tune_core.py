@@ -11,25 +11,17 @@ import sys
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 from filterpy.kalman import KalmanFilter, predict, update
 
+from attitude_estimator.datasets import load_broad
 from attitude_estimator.estimator import AttitudeEstimator, estimate_batch
 from attitude_estimator.parameters import EstimatorParameters
 
 
-def _load(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    with h5py.File(path) as f:
-        rate = float(f.attrs["sampling_rate"])
-        gyro = np.asarray(f["imu_gyr"], dtype=float)
-        accel = np.asarray(f["imu_acc"], dtype=float)
-    stamps = np.arange(1, len(gyro) + 1) / rate
-    return stamps, gyro, accel
-
-
 def per_sample_us(stamps, gyro, accel, params: EstimatorParameters, repeat: int = 3) -> float:
-    """Best-of-``repeat`` wall time of ``AttitudeEstimator.update`` per sample, µs."""
+    """Best-of-``repeat`` wall time of ``AttitudeEstimator.update`` per sample, µs (also used
+    by ``benchmark.py``)."""
     rows = list(zip(stamps.tolist(), gyro.tolist(), accel.tolist(), strict=True))
     best = float("inf")
     for _ in range(repeat):
@@ -84,7 +76,8 @@ def filterpy_us(n: int = 5000) -> tuple[float, float]:
 def main() -> None:
     path = sys.argv[1] if len(sys.argv) > 1 else sorted(
         glob.glob(str(Path(__file__).resolve().parents[2] / "shared/datasets/broad/*.hdf5")))[0]
-    stamps, gyro, accel = _load(path)
+    rec = load_broad(path)
+    stamps, gyro, accel = rec.stamps, rec.gyro, rec.accel
     p = EstimatorParameters()
     print(f"{path}: {len(stamps)} samples")
     print(f"update, EKF on:   {per_sample_us(stamps, gyro, accel, p):6.2f} µs/sample")
