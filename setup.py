@@ -28,7 +28,7 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            f"attitude_estimator = {PACKAGE}.node:main",
+            f"attitude_estimator = {PACKAGE}.ros.node:main",
         ],
     },
 )

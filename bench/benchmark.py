@@ -82,7 +82,7 @@ def node_command() -> list[str] | None:
     if script.exists():
         return [str(script)]
     if (ROOT / "attitude_estimator" / "node.py").exists():
-        return [PYTHON, "-m", "attitude_estimator.node"]
+        return [PYTHON, "-m", "attitude_estimator.ros.node"]
     return None
 
 
@@ -343,10 +343,10 @@ def bench_core(trials: int, repeats: int) -> dict:
     sys.path.insert(0, str(ROOT))
     from tune_core import per_sample_us  # bench/ is on sys.path: the one core-timing loop
 
-    from attitude_estimator.datasets import load_broad
-    from attitude_estimator.estimator import estimate_batch
-    from attitude_estimator.metrics import evaluate_trial
-    from attitude_estimator.parameters import EstimatorParameters
+    from attitude_estimator.core.estimator import estimate_batch
+    from attitude_estimator.core.parameters import EstimatorParameters
+    from attitude_estimator.data.loaders import load_broad
+    from attitude_estimator.evaluation.metrics import evaluate_trial
 
     files = sorted(BROAD.glob("*.hdf5"))[:trials]
     recordings = [load_broad(f) for f in files]

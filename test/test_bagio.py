@@ -14,11 +14,11 @@ from conftest import DATASETS
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from attitude_estimator import bagio
-from attitude_estimator import quaternion as quat
-from attitude_estimator.bagio import BagError, iter_raw, load_bag
-from attitude_estimator.datasets import DatasetError
-from attitude_estimator.datasets import load as load_dataset
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data import bags as bagio
+from attitude_estimator.data.bags import BagError, iter_raw, load_bag
+from attitude_estimator.data.loaders import DatasetError
+from attitude_estimator.data.loaders import load as load_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 BAGS = ROOT / "bags"
@@ -205,7 +205,8 @@ def test_evaluate_cli_on_truncated_bag_exits_cleanly(tmp_path: Path) -> None:
     shutil.copytree(BAGS / "px4_sample_log_small", bag)
     mcap = next(bag.glob("*.mcap"))
     mcap.write_bytes(mcap.read_bytes()[:5000])
-    result = subprocess.run([sys.executable, "-m", "attitude_estimator.evaluate", str(bag)],
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "attitude_estimator.evaluation.evaluate", str(bag)],
+        capture_output=True, text=True, timeout=60)
     assert result.returncode == 1
     assert "Traceback" not in result.stderr and "truncated" in result.stderr

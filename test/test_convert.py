@@ -15,11 +15,12 @@ from pyulog import ULog
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from attitude_estimator import convert, metrics
-from attitude_estimator import quaternion as quat
-from attitude_estimator.bagio import load_bag
-from attitude_estimator.estimator import estimate_batch
-from attitude_estimator.parameters import EstimatorParameters
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.core.estimator import estimate_batch
+from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.data import convert
+from attitude_estimator.data.bags import load_bag
+from attitude_estimator.evaluation import metrics
 
 DATA = DATASETS
 if not DATA.is_dir():  # CI keeps a copy of shared/ beside the clone
@@ -45,7 +46,7 @@ def stamp_ns(msg: object) -> int:
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "attitude_estimator.convert", *args],
+        [sys.executable, "-m", "attitude_estimator.data.convert", *args],
         capture_output=True, text=True, timeout=120,
     )
 

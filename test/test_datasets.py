@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import DATASETS
 
-from attitude_estimator import datasets
-from attitude_estimator.datasets import DatasetError
+from attitude_estimator.data import loaders as datasets
+from attitude_estimator.data.loaders import DatasetError
 
 BROAD = DATASETS / "broad"
 TRIAL = BROAD / "02_undisturbed_slow_rotation_B.hdf5"
@@ -65,7 +65,7 @@ def test_folder_loads_all_trials_sorted() -> None:
 
 
 def test_folder_mixes_bags_and_trials(tmp_path: Path) -> None:
-    from attitude_estimator import convert
+    from attitude_estimator.data import convert
 
     write_trial(tmp_path / "a_trial.hdf5")
     convert.convert("broad", TRIAL, tmp_path / "b_bag", start=40.0, duration=2.0)

@@ -1,4 +1,4 @@
-"""Tests of the ROS-free attitude estimator (attitude_estimator.estimator / .ekf)."""
+"""Tests of the ROS-free attitude estimator (attitude_estimator.core.estimator / .ekf)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from conftest import DATASETS
 
-from attitude_estimator import quaternion as quat
-from attitude_estimator.datasets import load_broad
-from attitude_estimator.estimator import AttitudeEstimator, Outcome, estimate_batch
-from attitude_estimator.metrics import inclination_error
-from attitude_estimator.parameters import STANDARD_GRAVITY, EstimatorParameters
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.core.estimator import AttitudeEstimator, Outcome, estimate_batch
+from attitude_estimator.core.parameters import STANDARD_GRAVITY, EstimatorParameters
+from attitude_estimator.data.loaders import load_broad
+from attitude_estimator.evaluation.metrics import inclination_error
 
 BROAD = DATASETS / "broad"
 G = STANDARD_GRAVITY
@@ -394,7 +394,7 @@ def test_ned_output_is_enu_rotated() -> None:
 @pytest.mark.parametrize("log", ["sample_log_small.ulg", "sample_appended_multiple.ulg"])
 def test_px4_roll_pitch_match_ekf2(log: str) -> None:
     """Defaults on real PX4 IMU data: inclination within 0.15° RMS of PX4's own EKF2."""
-    from attitude_estimator.convert import read_px4
+    from attitude_estimator.data.convert import read_px4
 
     samples = read_px4((DATASETS / "px4") / log)
     t = samples.imu_ns / 1e9

@@ -15,21 +15,22 @@ import numpy as np
 import pytest
 from conftest import DATASETS
 
-from attitude_estimator import datasets, metrics, peers, plots
-from attitude_estimator import quaternion as quat
-from attitude_estimator.recording import Recording
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data import loaders as datasets
+from attitude_estimator.data.recording import Recording
+from attitude_estimator.evaluation import metrics, peers, plots
 
 REPO = Path(__file__).resolve().parents[1]
 TRIAL = DATASETS / "broad" / "02_undisturbed_slow_rotation_B.hdf5"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # Runs the module as `-m` would, with rclpy made unimportable: proves the CLI is ROS-free.
 ROS_FREE = ("import runpy, sys; sys.modules['rclpy'] = None; sys.argv[0] = 'evaluate'; "
-            "runpy.run_module('attitude_estimator.evaluate', run_name='__main__')")
+            "runpy.run_module('attitude_estimator.evaluation.evaluate', run_name='__main__')")
 
 
 def run_cli(*args: str | Path, ros_free: bool = True) -> subprocess.CompletedProcess:
     command = [sys.executable, "-c", ROS_FREE] if ros_free else [
-        sys.executable, "-m", "attitude_estimator.evaluate"]
+        sys.executable, "-m", "attitude_estimator.evaluation.evaluate"]
     return subprocess.run([*command, *map(str, args)], cwd=REPO, capture_output=True,
                           text=True, timeout=600)
 
@@ -56,7 +57,7 @@ def clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """One `python -m attitude_estimator.evaluate TRIAL --json --estimates --plot` run."""
+    """One `python -m attitude_estimator.evaluation.evaluate TRIAL --json --estimates --plot`."""
     out = tmp_path_factory.mktemp("full")
     result = run_cli(TRIAL, "--json", out / "r.json", "--estimates", out / "est",
                      "--plot", out / "plots", ros_free=False)
@@ -106,8 +107,8 @@ def test_cli_plots_are_real_images(full_run: dict) -> None:
 
 
 def test_cli_rmse_equals_metrics_of_estimate_batch(full_run: dict) -> None:
-    from attitude_estimator.estimator import estimate_batch
-    from attitude_estimator.parameters import EstimatorParameters
+    from attitude_estimator.core.estimator import estimate_batch
+    from attitude_estimator.core.parameters import EstimatorParameters
 
     (rec,) = datasets.load(TRIAL)
     batch = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters())
@@ -203,7 +204,7 @@ def test_corrupt_file_exits_1(tmp_path: Path) -> None:
 
 
 def test_px4_bag_reports_roll_pitch(tmp_path: Path) -> None:
-    from attitude_estimator import convert
+    from attitude_estimator.data import convert
 
     bag = tmp_path / "px4_small"
     convert.convert("px4", DATASETS / "px4" / "sample_log_small.ulg", bag)

@@ -42,7 +42,9 @@ _ids = itertools.count()
 
 def node_command() -> list[str]:
     script = ROOT / ".venv" / "bin" / "attitude_estimator"
-    return [str(script)] if script.exists() else [sys.executable, "-m", "attitude_estimator.node"]
+    if script.exists():
+        return [str(script)]
+    return [sys.executable, "-m", "attitude_estimator.ros.node"]
 
 
 def inclination_deg(msg: QuaternionStamped) -> float:

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from attitude_estimator import metrics
-from attitude_estimator import quaternion as quat
-from attitude_estimator.recording import Recording
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data.recording import Recording
+from attitude_estimator.evaluation import metrics
 
 RNG = np.random.default_rng(7)
 

@@ -27,10 +27,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
-from attitude_estimator import quaternion as quat
-from attitude_estimator.node import AttitudeEstimatorNode, FastLoop
-from attitude_estimator.node_parameters import config_yaml, parameter_declarations
-from attitude_estimator.ros_convention import nanoseconds_to_stamp
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
+from attitude_estimator.ros.node import AttitudeEstimatorNode, FastLoop
+from attitude_estimator.ros.node_parameters import config_yaml, parameter_declarations
 
 ROOT = Path(__file__).resolve().parents[1]
 G = 9.81
@@ -426,7 +426,7 @@ def test_config_yaml_lists_every_parameter_with_its_default() -> None:
         assert listed[name] == pytest.approx(default, rel=1e-6) if isinstance(default, float) \
             else listed[name] == default, name
     text = (ROOT / "config" / "attitude_estimator.yaml").read_text()
-    assert text == config_yaml(), "regenerate: python -m attitude_estimator.node_parameters"
+    assert text == config_yaml(), "regenerate: python -m attitude_estimator.ros.node_parameters"
     for name in declared:  # every entry has a comment line above it
         lines = text.splitlines()
         i = next(k for k, line in enumerate(lines) if line.strip().startswith(f"{name}:"))

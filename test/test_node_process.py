@@ -1,7 +1,7 @@
 """The installed console script ``attitude_estimator`` as a separate process, over real DDS.
 
 Black-box: the test only publishes ``sensor_msgs/Imu`` (best effort, as an IMU driver does)
-and reads ``/attitude``; the process runs :func:`attitude_estimator.node.main` (the fast loop).
+and reads ``/attitude``; the process runs :func:`attitude_estimator.ros.node.main` (the fast loop).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from test_node import (
     xyzw_to_wxyz,
 )
 
-from attitude_estimator import quaternion as quat
+from attitude_estimator.core import quaternion as quat
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = Path(sys.executable).parent / "attitude_estimator"

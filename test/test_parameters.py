@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from attitude_estimator.parameters import STANDARD_GRAVITY, EstimatorParameters
+from attitude_estimator.core.parameters import STANDARD_GRAVITY, EstimatorParameters
 
 
 def test_defaults_are_valid_and_documented() -> None:

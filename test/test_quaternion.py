@@ -1,4 +1,4 @@
-"""Property-based tests of the paper's quaternion algebra (attitude_estimator.quaternion)."""
+"""Property-based tests of the paper's quaternion algebra (attitude_estimator.core.quaternion)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from attitude_estimator import quaternion as Q
+from attitude_estimator.core import quaternion as Q
 
 finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
 quaternions = arrays(np.float64, 4, elements=finite).filter(lambda q: np.linalg.norm(q) > 1e-3)
@@ -257,5 +257,5 @@ def test_batches_broadcast():
 
 
 def test_imports_without_rclpy():
-    code = "import sys; sys.modules['rclpy'] = None; import attitude_estimator.quaternion"
+    code = "import sys; sys.modules['rclpy'] = None; import attitude_estimator.core.quaternion"
     subprocess.run([sys.executable, "-c", code], check=True)

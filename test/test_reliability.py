@@ -31,10 +31,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
-from attitude_estimator.diagnostics import REJECTION_REASONS
-from attitude_estimator.estimator import AttitudeEstimator, Outcome
-from attitude_estimator.node import AttitudeEstimatorNode
-from attitude_estimator.parameters import EstimatorParameters
+from attitude_estimator.core.estimator import AttitudeEstimator, Outcome
+from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.ros.diagnostics import REJECTION_REASONS
+from attitude_estimator.ros.node import AttitudeEstimatorNode
 
 G = 9.80665
 RATE_HZ = 200.0

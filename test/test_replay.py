@@ -24,11 +24,13 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
-from attitude_estimator import evaluate, metrics, record, replay
-from attitude_estimator.bagio import load_bag
-from attitude_estimator.estimator import estimate_batch
-from attitude_estimator.node import AttitudeEstimatorNode
-from attitude_estimator.ros_convention import quaternion_from_ros
+from attitude_estimator.core.estimator import estimate_batch
+from attitude_estimator.data.bags import load_bag
+from attitude_estimator.data.ros_convention import quaternion_from_ros
+from attitude_estimator.evaluation import evaluate, metrics
+from attitude_estimator.ros import capture as record
+from attitude_estimator.ros import replay
+from attitude_estimator.ros.node import AttitudeEstimatorNode
 
 ROOT = Path(__file__).resolve().parents[1]
 BAGS = ROOT / "bags"
@@ -169,12 +171,12 @@ def test_replay_cli_and_recorder_in_subprocesses(live: Live, tmp_path: Path) -> 
     n = len(load_bag(bag))
     csv_path = tmp_path / "attitude.csv"
     recorder = subprocess.Popen(
-        [sys.executable, "-m", "attitude_estimator.record", str(csv_path), "--count", str(n),
+        [sys.executable, "-m", "attitude_estimator.ros.capture", str(csv_path), "--count", str(n),
          "--wait-timeout", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert wait_for(lambda: live.node.attitude_publisher.get_subscription_count() >= 2)
         player = subprocess.run(
-            [sys.executable, "-m", "attitude_estimator.replay", str(bag), "--rate", "4",
+            [sys.executable, "-m", "attitude_estimator.ros.replay", str(bag), "--rate", "4",
              "--wait-timeout", "30"], capture_output=True, text=True, timeout=120)
         assert player.returncode == 0, player.stderr
         _, err = recorder.communicate(timeout=60)
@@ -204,7 +206,7 @@ def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -
           "--topics", "/ground_truth/attitude"], "no subscriber"),
     ]
     for args, text in cases:
-        result = subprocess.run([sys.executable, "-m", "attitude_estimator.replay", *args],
+        result = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.replay", *args],
                                 capture_output=True, text=True, timeout=60)
         assert result.returncode == 1, (args, result.stderr)
         assert "Traceback" not in result.stderr
@@ -223,7 +225,7 @@ def test_record_cli_errors_are_one_line(tmp_path: Path) -> None:
         ([str(tmp_path / "x.csv"), "--topics", "odom"], "cannot record odom"),
     ]
     for args, text in cases:
-        result = subprocess.run([sys.executable, "-m", "attitude_estimator.record", *args],
+        result = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.capture", *args],
                                 capture_output=True, text=True, timeout=60)
         assert result.returncode == 1, (args, result.stderr)
         assert "Traceback" not in result.stderr and text in result.stderr

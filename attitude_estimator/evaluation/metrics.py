@@ -7,7 +7,7 @@ magnetometer) and the rest, the remaining tilt angle is ``2·arccos(√(e_w² + 
 a pure heading offset gives 0, a tilt of θ about a horizontal axis gives θ.
 
 Roll/pitch differences (for PX4 logs, whose reference is PX4's own EKF2, not truth) compare the
-ZYX Euler roll and pitch (:func:`attitude_estimator.quaternion.to_euler`), which do not depend
+ZYX Euler roll and pitch (:func:`attitude_estimator.core.quaternion.to_euler`), which do not depend
 on heading either; differences are wrapped to (−180°, 180°].
 
 All errors are NaN where the estimate or the reference is missing (NaN) and are left out of
@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from . import quaternion as quat
-from .recording import Recording
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data.recording import Recording
 
 
 def _valid_rows(*quaternions: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ from filterpy.kalman import KalmanFilter
 from filterpy.kalman import update as kalman_update
 from numpy.typing import NDArray
 
-from .parameters import EstimatorParameters
+from attitude_estimator.core.parameters import EstimatorParameters
 
 _REST_REFERENCE_TAU = 0.25  # s: slow reference the rest detector compares each interval with
 _REST_SNAP = 10.0  # × rest thresholds: a larger jump of the interval mean restarts the reference

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import Recording
-from .ros_convention import quaternion_from_ros, stamp_to_seconds
+from attitude_estimator.data.recording import Recording
+from attitude_estimator.data.ros_convention import quaternion_from_ros, stamp_to_seconds
 
 IMU_TOPIC = "/imu/data_raw"
 REFERENCE_TOPIC = "/ground_truth/attitude"
@@ -252,7 +252,7 @@ def interpolate_reference(
     ``u = (t − t_i)/(t_{i+1} − t_i)``, the shorter arc (``q_{i+1}`` sign-flipped if needed).
     NaN outside ``[t_0, t_last]`` and strictly inside gaps ``t_{i+1} − t_i > MAX_REFERENCE_GAP``.
     """
-    from . import quaternion as quat
+    from attitude_estimator.core import quaternion as quat
 
     out = np.full((len(stamps_ns), 4), np.nan)
     ok = np.all(np.isfinite(ref_q), axis=1) & (np.linalg.norm(ref_q, axis=1) > 0.5)

@@ -2,11 +2,11 @@
 
 Usage::
 
-    python -m attitude_estimator.evaluate PATH... [--json FILE] [--estimates DIR] [--plot DIR]
-        [--param NAME=VALUE ...] [--compare vqf,fusion,madgwick]
+    python -m attitude_estimator.evaluation.evaluate PATH... [--json FILE] [--estimates DIR]
+        [--plot DIR] [--param NAME=VALUE ...] [--compare vqf,fusion,madgwick]
 
 ``PATH`` is a BROAD ``.hdf5`` trial, a converted rosbag2 bag, or a folder of them. Each
-recording runs through :func:`attitude_estimator.estimator.estimate_batch` (the node's code
+recording runs through :func:`attitude_estimator.core.estimator.estimate_batch` (the node's code
 path); the table gives per trial the inclination RMSE over the motion phases (degrees, BROAD's
 6D metric, :mod:`.metrics`) and the mean over trials; for PX4 bags also the RMS roll / pitch
 difference to PX4's EKF2. Estimates in a NED world (``--param world_frame=ned``) are turned
@@ -43,13 +43,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import metrics
-from .datasets import DatasetError, load
-from .peers import PeerError
-from .recording import Recording
+from attitude_estimator.data.loaders import DatasetError, load
+from attitude_estimator.data.recording import Recording
+from attitude_estimator.evaluation import metrics
+from attitude_estimator.evaluation.peers import PeerError
 
 if typing.TYPE_CHECKING:
-    from .parameters import EstimatorParameters
+    from attitude_estimator.core.parameters import EstimatorParameters
 
 OURS = "ours"
 TRUE_WORDS = {"true", "1", "yes", "on"}
@@ -69,7 +69,7 @@ class InputError(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m attitude_estimator.evaluate",
+        prog="python -m attitude_estimator.evaluation.evaluate",
         description="Evaluate the attitude estimator on BROAD trials or rosbag2 bags.",
     )
     parser.add_argument("paths", nargs="+", metavar="PATH",
@@ -107,7 +107,7 @@ def parse_parameters(pairs: list[str]) -> EstimatorParameters:
     Raises:
         UsageError: malformed pair, unknown name, unparsable or invalid value.
     """
-    from .parameters import EstimatorParameters
+    from attitude_estimator.core.parameters import EstimatorParameters
 
     try:
         hints = typing.get_type_hints(EstimatorParameters)
@@ -133,7 +133,7 @@ def parse_parameters(pairs: list[str]) -> EstimatorParameters:
 
 
 def parse_peers(text: str) -> list[str]:
-    from .peers import PEERS
+    from attitude_estimator.evaluation.peers import PEERS
 
     names = [n.strip().lower() for n in text.split(",") if n.strip()]
     unknown = [n for n in names if n not in PEERS]
@@ -167,7 +167,7 @@ def to_enu(estimate: np.ndarray, world_frame: str) -> np.ndarray:
     """Sensor → ENU quaternions: unchanged for ``"enu"``, ``r ⊗ q`` for ``"ned"`` (NaN kept)."""
     if world_frame == "enu":
         return estimate
-    from . import quaternion as quat
+    from attitude_estimator.core import quaternion as quat
 
     out = np.full_like(estimate, np.nan)
     ok = np.all(np.isfinite(estimate), axis=1)
@@ -179,7 +179,7 @@ def evaluate_recording(
     recording: Recording, parameters: EstimatorParameters, peers: list[str]
 ) -> TrialResult:
     """Run our estimator (timed) and every peer on ``recording`` and score them."""
-    from .estimator import estimate_batch
+    from attitude_estimator.core.estimator import estimate_batch
 
     start = time.perf_counter()
     batch = estimate_batch(recording.stamps, recording.gyro, recording.accel, parameters)
@@ -190,7 +190,7 @@ def evaluate_recording(
     result = TrialResult(recording, estimate, enu,
                          metrics.evaluate_trial(enu, recording) if scored else None, seconds)
     if peers:
-        from .peers import run_peer
+        from attitude_estimator.evaluation.peers import run_peer
 
         for name in peers:
             result.peer_estimates[name] = run_peer(name, recording)
@@ -315,7 +315,7 @@ def write_estimates(directory: Path, result: TrialResult) -> Path:
 
 def write_plots(directory: Path, results: list[TrialResult], peers: list[str]) -> list[Path]:
     """Per trial the error over time; one summary bar chart (ours vs peers)."""
-    from . import plots
+    from attitude_estimator.evaluation import plots
 
     written = []
     table: dict[str, dict[str, float]] = {}
@@ -354,10 +354,10 @@ def run(args: argparse.Namespace) -> int:
     parameters = parse_parameters(args.param)
     peers = parse_peers(args.compare)
     try:
-        from . import estimator  # noqa: F401 - fail early, before any work
+        from attitude_estimator.core import estimator  # noqa: F401 - fail early, before any work
     except ImportError as error:
         raise InputError(f"cannot import the estimator ({error})") from None
-    from .peers import check_available
+    from attitude_estimator.evaluation.peers import check_available
 
     check_available(peers)
     recordings: list[Recording] = []

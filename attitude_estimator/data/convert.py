@@ -1,6 +1,7 @@
-"""Convert recordings into rosbag2 bags (MCAP storage, metadata v9 as ROS 2 Jazzy writes), ROS-free.
+"""Convert recordings into rosbag2 bags (MCAP, metadata v9 as ROS 2 Jazzy writes), ROS-free.
 
-``python -m attitude_estimator.convert {broad,px4} INPUT OUTPUT_BAG [--start S] [--duration D]``
+``python -m attitude_estimator.data.convert {broad,px4} INPUT OUTPUT_BAG [--start S]
+[--duration D]``
 
 Topics written (see ``bags/README.md``); every bag receive time equals the header stamp:
 
@@ -29,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bagio import (
+from attitude_estimator.data.bags import (
     IMU_TOPIC,
     IMU_TYPE,
     MOVEMENT_TOPIC,
@@ -38,7 +39,11 @@ from .bagio import (
     REFERENCE_TYPE,
     _typestore,
 )
-from .ros_convention import nanoseconds_to_stamp, quaternion_to_ros, seconds_to_stamp
+from attitude_estimator.data.ros_convention import (
+    nanoseconds_to_stamp,
+    quaternion_to_ros,
+    seconds_to_stamp,
+)
 
 IMU_FRAME = "imu_link"
 WORLD_FRAME = "world"
@@ -97,7 +102,7 @@ class Samples:
 
 def read_broad(path: Path) -> Samples:
     """BROAD trial → :class:`Samples` (stamps ``1 s + k / rate``, reference where finite)."""
-    from .datasets import DatasetError, load_broad
+    from attitude_estimator.data.loaders import DatasetError, load_broad
 
     try:
         rec = load_broad(path)
@@ -161,7 +166,7 @@ def read_px4(path: Path) -> Samples:
     """
     from pyulog import ULog
 
-    from . import quaternion as quat
+    from attitude_estimator.core import quaternion as quat
 
     try:
         ulog = ULog(str(path), ["sensor_combined", "vehicle_attitude"])
@@ -321,7 +326,7 @@ def convert(source: str, input_path: str | Path, output: str | Path,
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; one-line error and exit status 1 on failure."""
     parser = argparse.ArgumentParser(
-        prog="python -m attitude_estimator.convert",
+        prog="python -m attitude_estimator.data.convert",
         description="Convert a BROAD .hdf5 trial or a PX4 .ulg log into a rosbag2 MCAP bag.",
     )
     parser.add_argument("source", choices=("broad", "px4"), help="input format")

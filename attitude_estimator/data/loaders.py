@@ -2,9 +2,9 @@
 
 :func:`load` accepts a BROAD trial file, a rosbag2 bag (a folder holding ``metadata.yaml``, or a
 single ``.mcap`` / ``.db3`` file), or a folder containing any mix of those, and returns a list of
-:class:`~attitude_estimator.recording.Recording`. Bags are read by
-:func:`attitude_estimator.bagio.load_bag`. Every failure is a :class:`DatasetError` whose message
-is one line naming the file.
+:class:`~attitude_estimator.data.recording.Recording`. Bags are read by
+:func:`attitude_estimator.data.bags.load_bag`. Every failure is a :class:`DatasetError` whose
+message is one line naming the file.
 
 BROAD (Laidig et al., Data 6(7), 2021, CC BY 4.0) stores per trial ``imu_gyr`` (N×3, rad/s),
 ``imu_acc`` (N×3, m/s²), ``opt_quat`` (N×4, w,x,y,z sensor → ENU, NaN where tracking was lost),
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import Recording
+from attitude_estimator.data.recording import Recording
 
 HDF5_SUFFIXES = (".hdf5", ".h5")
 BAG_SUFFIXES = (".mcap", ".db3")
@@ -102,7 +102,7 @@ def _is_bag(path: Path) -> bool:
 
 def _load_bag(path: Path) -> Recording:
     try:
-        from . import bagio
+        from attitude_estimator.data import bags as bagio
     except ImportError as error:
         raise DatasetError(f"{path}: cannot read rosbag2 bags ({error})") from None
     try:

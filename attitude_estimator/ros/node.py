@@ -53,21 +53,11 @@ from rclpy.signals import (
 )
 from sensor_msgs.msg import Imu
 
-from attitude_estimator import quaternion as quat
-from attitude_estimator.diagnostics import (
-    REJECTION_REASONS,
-    DiagnosticsSnapshot,
-    diagnostics_array,
-    std_dev_deg,
-)
-from attitude_estimator.estimator import AttitudeEstimator, Outcome
-from attitude_estimator.node_parameters import (
-    estimator_field_names,
-    parameter_declarations,
-    validate_node_value,
-)
-from attitude_estimator.parameters import EstimatorParameters
-from attitude_estimator.ros_codec import (
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.core.estimator import AttitudeEstimator, Outcome
+from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.data.ros_convention import quaternion_to_ros, stamp_to_seconds
+from attitude_estimator.ros.codec import (
     CodecError,
     decode_imu,
     decode_imu_fast,
@@ -78,7 +68,17 @@ from attitude_estimator.ros_codec import (
     quaternion_stamped_from_header,
     with_orientation,
 )
-from attitude_estimator.ros_convention import quaternion_to_ros, stamp_to_seconds
+from attitude_estimator.ros.diagnostics import (
+    REJECTION_REASONS,
+    DiagnosticsSnapshot,
+    diagnostics_array,
+    std_dev_deg,
+)
+from attitude_estimator.ros.node_parameters import (
+    estimator_field_names,
+    parameter_declarations,
+    validate_node_value,
+)
 
 NODE_NAME = "attitude_estimator"
 WARN_INTERVAL = 5.0

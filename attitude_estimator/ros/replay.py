@@ -1,6 +1,6 @@
 """Play a rosbag2 bag into ROS 2, with its recorded timing, as ``ros2 bag play`` does.
 
-``python -m attitude_estimator.replay BAG [--rate R] [--loop [N]] [--topics T ...]
+``python -m attitude_estimator.ros.replay BAG [--rate R] [--loop [N]] [--topics T ...]
 [--start S] [--duration D] [--wait-timeout T] [--delay D]``
 
 Every chosen topic is published as raw CDR (no decode / encode), message ``k`` at wall time
@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .bagio import BagError, bag_time_span, bag_topics, imu_topic, iter_raw
+from attitude_estimator.data.bags import BagError, bag_time_span, bag_topics, imu_topic, iter_raw
 
 QUEUE_DEPTH = 1000
 LINGER = 0.5  # s between the last message and destroying the publishers
@@ -165,7 +165,7 @@ def _one_pass(path: Path, publishers: dict, lo: int, hi: int | None, rate: float
 def main(argv: list[str] | None = None) -> int:
     """CLI: one-line error and exit status 1 on failure, 0 when done (or on Ctrl-C)."""
     parser = argparse.ArgumentParser(
-        prog="python -m attitude_estimator.replay",
+        prog="python -m attitude_estimator.ros.replay",
         description="Play a rosbag2 bag (MCAP / SQLite) into ROS 2 with its recorded timing.",
     )
     parser.add_argument("bag", help="bag folder or .mcap / .db3 file")

@@ -42,7 +42,7 @@ Speed
 -----
 Per-sample work is pure-Python scalar maths (``math`` on floats; numpy on 3-vectors costs more
 than the maths). The inlined quaternion algebra here is the estimator's own hot-path copy of
-:mod:`attitude_estimator.quaternion` (kept in this one module; the tests check it against that
+:mod:`attitude_estimator.core.quaternion` (kept in this one module; the tests check it against that
 module). The Kalman algebra (filterpy) runs only at ``correction_rate``.
 """
 
@@ -55,8 +55,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .ekf import GravityEkf
-from .parameters import EstimatorParameters
+from attitude_estimator.core.ekf import GravityEkf
+from attitude_estimator.core.parameters import EstimatorParameters
 
 _SQRT_HALF = math.sqrt(0.5)
 _SHOCK_QUIET = 0.25  # s without shock samples before a shock episode is judged

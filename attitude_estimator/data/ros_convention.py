@@ -43,3 +43,8 @@ def nanoseconds_to_stamp(nanoseconds: int) -> tuple[int, int]:
     """Integer nanoseconds (as rosbag2 stores them) → ``(sec, nanosec)``."""
     sec, nanosec = divmod(int(nanoseconds), NANOSECONDS_PER_SECOND)
     return int(sec), int(nanosec)
+
+
+def stamp_to_nanoseconds(sec: int, nanosec: int) -> int:
+    """``builtin_interfaces/Time`` → integer nanoseconds (as rosbag2 stores times)."""
+    return int(sec) * NANOSECONDS_PER_SECOND + int(nanosec)

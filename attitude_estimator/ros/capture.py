@@ -2,7 +2,7 @@
 
 Record (needs ROS 2)::
 
-    python -m attitude_estimator.record OUTPUT.csv [--topics attitude imu/data] [--count N]
+    python -m attitude_estimator.ros.capture OUTPUT.csv [--topics attitude imu/data] [--count N]
         [--timeout T] [--wait-timeout W]
 
 writes ``t,qw,qx,qy,qz`` per message (``t`` = header stamp as ``sec.nanosec``, exact; the
@@ -17,10 +17,10 @@ every publisher of the topic is, else best effort (as ``ros2 topic echo`` adapts
 
 Summarise (ROS-free)::
 
-    python -m attitude_estimator.record OUTPUT.csv --summarise BAG [--plot PNG]
+    python -m attitude_estimator.ros.capture OUTPUT.csv --summarise BAG [--plot PNG]
 
 prints roll / pitch / yaw over time and the accuracy against the bag's reference
-(:func:`attitude_estimator.metrics.evaluate_trial`, rows matched by exact stamp).
+(:func:`attitude_estimator.evaluation.metrics.evaluate_trial`, rows matched by exact stamp).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .ros_convention import quaternion_from_ros
+from attitude_estimator.data.ros_convention import quaternion_from_ros
 
 QUEUE_DEPTH = 100_000  # subscription history: nothing lost while the writer catches up
 CSV_HEADER = ("t", "qw", "qx", "qy", "qz")
@@ -81,7 +81,7 @@ def _text_to_ns(text: str) -> int:
 
 def align(stamps_ns: np.ndarray, recorded_ns: np.ndarray, recorded_q: np.ndarray) -> np.ndarray:
     """(N, 4) recorded quaternions at the IMU stamps (exact ns match), NaN where none."""
-    from .bagio import match_exact
+    from attitude_estimator.data.bags import match_exact
 
     return match_exact(stamps_ns, recorded_ns, recorded_q)
 
@@ -89,9 +89,9 @@ def align(stamps_ns: np.ndarray, recorded_ns: np.ndarray, recorded_q: np.ndarray
 def summarise(csv_path: str | Path, bag: str | Path, rows: int = 12,
               plot: str | Path | None = None) -> str:
     """Text summary of a recorded CSV against the bag it was produced from."""
-    from . import metrics
-    from . import quaternion as quat
-    from .bagio import BagError, load_bag
+    from attitude_estimator.core import quaternion as quat
+    from attitude_estimator.data.bags import BagError, load_bag
+    from attitude_estimator.evaluation import metrics
 
     try:
         recording = load_bag(bag)
@@ -137,7 +137,7 @@ def _plot(recording: object, estimate: np.ndarray, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import quaternion as quat
+    from attitude_estimator.core import quaternion as quat
 
     t = recording.stamps - recording.stamps[0]
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 5))
@@ -181,7 +181,7 @@ def record(output: str | Path, topics: list[str], count: int | None, timeout: fl
     from rclpy.serialization import deserialize_message
     from rclpy.signals import SignalHandlerOptions
 
-    from .replay import message_class
+    from attitude_estimator.ros.replay import message_class
 
     output = Path(output)
     unknown = [t for t in topics if t.strip("/") not in TOPIC_TYPES]
@@ -272,7 +272,7 @@ class _BagSink:
     def __init__(self, output: Path, types: dict[str, str]) -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
-        from .bagio import _typestore
+        from attitude_estimator.data.bags import _typestore
 
         ts = _typestore()
         self.writer = Writer(output, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -290,7 +290,7 @@ class _BagSink:
 def main(argv: list[str] | None = None) -> int:
     """CLI: exit 0 when done, 1 with a one-line error."""
     parser = argparse.ArgumentParser(
-        prog="python -m attitude_estimator.record",
+        prog="python -m attitude_estimator.ros.capture",
         description="Record /attitude (and imu/data) into CSV t,qw,qx,qy,qz, or summarise one.",
     )
     parser.add_argument("output", help="CSV file (or bag folder if not ending in .csv)")

@@ -26,7 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .recording import Recording
+from attitude_estimator.data.recording import Recording
 
 STANDARD_GRAVITY = 9.80665  # m/s², to turn specific force into g for Fusion
 

@@ -31,7 +31,7 @@ def _field(default: Any, description: str, unit: str = "", minimum: float | None
 
 @dataclass(frozen=True)
 class EstimatorParameters:
-    """Configuration of :class:`attitude_estimator.estimator.AttitudeEstimator`.
+    """Configuration of :class:`attitude_estimator.core.estimator.AttitudeEstimator`.
 
     Bounds are inclusive. Angles are radians, rates rad/s, times seconds.
     """
