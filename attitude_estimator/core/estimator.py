@@ -48,7 +48,6 @@ module). The Kalman algebra (filterpy) runs only at ``correction_rate``.
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass
 
@@ -56,6 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from attitude_estimator.core.ekf import GravityEkf
+from attitude_estimator.core.outcome import Outcome
 from attitude_estimator.core.parameters import EstimatorParameters
 
 _SQRT_HALF = math.sqrt(0.5)
@@ -64,27 +64,6 @@ _BATCH_CHUNK = 1 << 16  # samples per chunk of estimate_batch
 _ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
-class Outcome(str, enum.Enum):
-    """What :meth:`AttitudeEstimator.update` did with one sample."""
-
-    USED = "used"
-    INITIALISED = "initialised"
-    RESET = "reset"
-    GAP = "gap"
-    NON_FINITE = "non_finite"
-    ACCEL_ZERO = "accel_zero"
-    ACCEL_RANGE = "accel_range"
-    RATE_RANGE = "rate_range"
-    STALE_STAMP = "stale_stamp"
-    ZERO_STAMP = "zero_stamp"
-
-    @property
-    def accepted(self) -> bool:
-        """True if a valid estimate exists after this sample (it reached the state)."""
-        return self in _ACCEPTED
-
-
-_ACCEPTED = frozenset({Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP})
 _USED, _INITIALISED, _RESET, _GAP = Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP
 
 

@@ -19,14 +19,11 @@ from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from attitude_estimator.core.outcome import REJECTION_REASONS
+
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 
-REJECTION_REASONS = (
-    "non_finite", "accel_zero", "accel_range", "rate_range", "stale_stamp", "zero_stamp",
-    "no_gyro", "malformed",
-)
-"""Counted reasons for dropping an input message (estimator outcomes + node-level checks)."""
 
 
 @dataclass

@@ -54,7 +54,8 @@ from rclpy.signals import (
 from sensor_msgs.msg import Imu
 
 from attitude_estimator.core import quaternion as quat
-from attitude_estimator.core.estimator import AttitudeEstimator, Outcome
+from attitude_estimator.core.estimator import AttitudeEstimator
+from attitude_estimator.core.outcome import REJECTION_REASONS, Outcome
 from attitude_estimator.core.parameters import EstimatorParameters
 from attitude_estimator.data.ros_convention import quaternion_to_ros, stamp_to_seconds
 from attitude_estimator.ros.codec import (
@@ -69,7 +70,6 @@ from attitude_estimator.ros.codec import (
     with_orientation,
 )
 from attitude_estimator.ros.diagnostics import (
-    REJECTION_REASONS,
     DiagnosticsSnapshot,
     diagnostics_array,
     std_dev_deg,
