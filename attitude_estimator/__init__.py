@@ -1,13 +1,12 @@
-"""attitude_estimator: drone attitude from an IMU (gyro + accelerometer).
+"""attitude_estimator: drone attitude from an IMU (gyro + accelerometer), ROS 2 Jazzy.
 
-Layers (arrows point one way):
+Four layers, imports pointing one way (``core ← data ← evaluation ← ros``; checked by
+``test/test_architecture.py``):
 
-* core, ROS-free (numpy + filterpy): :mod:`.quaternion`, :mod:`.parameters`,
-  :mod:`.estimator`;
-* offline tools, ROS-free: :mod:`.recording`, :mod:`.datasets`, :mod:`.metrics`,
-  :mod:`.evaluate`, :mod:`.convert`, :mod:`.bagio`;
-* ROS glue: :mod:`.ros_convention` (the one place that reorders quaternions),
-  :mod:`.node` (thin rclpy wrapper), :mod:`.replay` and :mod:`.record` (publish / subscribe).
+* :mod:`.core`: the estimator, numpy + filterpy only;
+* :mod:`.data`: recordings and file formats (BROAD, rosbag2, PX4 ULog), no rclpy;
+* :mod:`.evaluation`: offline metrics, peer filters, plots and the ``evaluate`` CLI, no rclpy;
+* :mod:`.ros`: the node and everything else that touches rclpy or a ROS message package.
 """
 
 __version__ = "0.1.0"

@@ -38,6 +38,8 @@ import time
 from array import array
 from pathlib import Path
 
+from attitude_estimator.data.ros_convention import stamp_to_nanoseconds
+
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 VENV_BIN = ROOT / ".venv" / "bin"
@@ -81,7 +83,7 @@ def node_command() -> list[str] | None:
     script = VENV_BIN / "attitude_estimator"
     if script.exists():
         return [str(script)]
-    if (ROOT / "attitude_estimator" / "node.py").exists():
+    if (ROOT / "attitude_estimator" / "ros" / "node.py").exists():
         return [PYTHON, "-m", "attitude_estimator.ros.node"]
     return None
 
@@ -190,8 +192,7 @@ class Collector:
                 return count
             now = time.time_ns()
             buf = taken[0]
-            sec, nanosec = _STAMP.unpack_from(buf, 4)
-            self.stamps.append(sec * 1_000_000_000 + nanosec)
+            self.stamps.append(stamp_to_nanoseconds(*_STAMP.unpack_from(buf, 4)))
             self.received.append(now)
             if self.check_quaternion:
                 self._check(buf)
@@ -343,9 +344,9 @@ def bench_core(trials: int, repeats: int) -> dict:
     sys.path.insert(0, str(ROOT))
     from tune_core import per_sample_us  # bench/ is on sys.path: the one core-timing loop
 
-    from attitude_estimator.core.estimator import estimate_batch
+    from attitude_estimator.core.batch import estimate_batch
     from attitude_estimator.core.parameters import EstimatorParameters
-    from attitude_estimator.data.loaders import load_broad
+    from attitude_estimator.data.broad import load_broad
     from attitude_estimator.evaluation.metrics import evaluate_trial
 
     files = sorted(BROAD.glob("*.hdf5"))[:trials]

@@ -15,7 +15,7 @@ collector on the same machine gets the latency publisher → output as ``receive
 Content (ENU/FLU sensor, SI units): the sensor sits level and turns slowly about the vertical,
 gyro = (0, 0, 0.2) rad/s + 0.005 rad/s white noise, accel = (0, 0, 9.81) m/s² + 0.05 m/s²
 noise (constant yaw rate keeps the specific force level), covariances on the diagonals,
-orientation_covariance[0] = −1 (no orientation). Messages are serialized once (a ring of
+orientation_covariance[0] = −1 (no orientation). Messages are serialised once (a ring of
 templates) and only the stamp bytes are patched per send, so the publisher stays cheap.
 
 ``--malformed F`` replaces a fraction F of the messages by a bad one (see :class:`Malformer`:
@@ -41,6 +41,8 @@ import time
 from array import array
 from collections.abc import Sequence
 
+from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
+
 GRAVITY = 9.81  # m/s²
 YAW_RATE = 0.2  # rad/s
 _STAMP = struct.Struct("<iI")
@@ -59,7 +61,7 @@ def imu_message(
     from sensor_msgs.msg import Imu
 
     msg = Imu()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = nanoseconds_to_stamp(stamp_ns)
     msg.header.frame_id = frame_id
     msg.orientation.w = 1.0
     msg.orientation_covariance = list(orientation_covariance or [-1.0] + [0.0] * 8)
@@ -75,15 +77,15 @@ def _diagonal(value: float) -> list[float]:
     return [value, 0.0, 0.0, 0.0, value, 0.0, 0.0, 0.0, value]
 
 
-def serialize_imu(stamp_ns: int, **fields: object) -> bytes:
-    """Serialized (CDR) ``sensor_msgs/Imu``; keyword arguments as for :func:`imu_message`."""
+def serialise_imu(stamp_ns: int, **fields: object) -> bytes:
+    """Serialised (CDR) ``sensor_msgs/Imu``; keyword arguments as for :func:`imu_message`."""
     from rclpy.serialization import serialize_message
 
     return serialize_message(imu_message(stamp_ns, **fields))
 
 
 class ImuTemplates:
-    """A ring of pre-serialized noisy level Imu messages whose stamp is patched per send.
+    """A ring of pre-serialised noisy level Imu messages whose stamp is patched per send.
 
     The stamp (int32 sec, uint32 nanosec) sits at bytes 4..12, right after the CDR
     encapsulation header, so ``prefix + stamp + tail`` is a complete message.
@@ -95,7 +97,7 @@ class ImuTemplates:
         for _ in range(count):
             gyro = (rng.gauss(0, 0.005), rng.gauss(0, 0.005), YAW_RATE + rng.gauss(0, 0.005))
             accel = (rng.gauss(0, 0.05), rng.gauss(0, 0.05), GRAVITY + rng.gauss(0, 0.05))
-            raw = serialize_imu(0, gyro=gyro, accel=accel, frame_id=frame_id)
+            raw = serialise_imu(0, gyro=gyro, accel=accel, frame_id=frame_id)
             if raw[:2] != b"\x00\x01":
                 raise RuntimeError("expected little-endian CDR from rmw")
             self.prefix = raw[:4]
@@ -106,7 +108,7 @@ class ImuTemplates:
         """The next template with ``header.stamp`` = ``stamp_ns`` (ns since the epoch)."""
         tail = self.tails[self._index]
         self._index = (self._index + 1) % len(self.tails)
-        return self.prefix + _STAMP.pack(*divmod(stamp_ns, 1_000_000_000)) + tail
+        return self.prefix + _STAMP.pack(*nanoseconds_to_stamp(stamp_ns)) + tail
 
 
 class Malformer:
@@ -137,7 +139,7 @@ class Malformer:
         else:
             back = self.rng.choice((0, 1_000, 1_000_000, 50_000_000))
             stamp_ns = previous_stamp_ns - back
-        return serialize_imu(stamp_ns, gyro=values[:3], accel=values[3:], frame_id=self.frame_id)
+        return serialise_imu(stamp_ns, gyro=values[:3], accel=values[3:], frame_id=self.frame_id)
 
 
 def _lower_timer_slack() -> None:

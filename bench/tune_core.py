@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 from filterpy.kalman import KalmanFilter, predict, update
 
-from attitude_estimator.core.estimator import AttitudeEstimator, estimate_batch
+from attitude_estimator.core.batch import estimate_batch
+from attitude_estimator.core.estimator import AttitudeEstimator
 from attitude_estimator.core.parameters import EstimatorParameters
-from attitude_estimator.data.loaders import load_broad
+from attitude_estimator.data.broad import load_broad
 
 
 def per_sample_us(stamps, gyro, accel, params: EstimatorParameters, repeat: int = 3) -> float:

@@ -113,8 +113,9 @@
     # 100000 (read-only)
     attitude_qos_depth: 500
     # Fast loop of main() only: how often timers (diagnostics), parameter services and QoS events
-    # are polled between IMU messages. Smaller = quicker parameter/diagnostic response, more idle
-    # CPU; IMU messages are always processed on arrival [s]; 0.001 ≤ value ≤ 1 s (read-only)
+    # are polled. Smaller = quicker parameter/diagnostic response, more idle CPU; subscriptions
+    # (imu/data_raw, /clock with use_sim_time) are waited on and served on arrival [s]; 0.001 ≤
+    # value ≤ 1 s (read-only)
     executor_period: 0.05
     # Fast loop of main() only: minimum time between wake-ups. > 0 batches IMU messages (less CPU
     # per message at high rates) and adds up to this much latency; 0 = process every message on

@@ -64,3 +64,23 @@ def spin_until(
             return predicate()
         executor.spin_once(timeout_sec=step)
     return True
+
+
+@pytest.fixture
+def harness_factory(rclpy_context) -> Iterator[Callable[..., object]]:
+    """Factory of ``test_node.Harness`` (estimator node + test node over DDS, arguments as for
+    ``test_node.make_harness``); everything made is destroyed after the test."""
+    from test_node import make_harness
+
+    made = []
+
+    def factory(*args: object, **kwargs: object) -> object:
+        h = make_harness(*args, **kwargs)
+        made.append(h)
+        return h
+
+    yield factory
+    for h in made:
+        h.executor.shutdown()
+        h.node.destroy_node()
+        h.peer.destroy_node()

@@ -1,4 +1,5 @@
-"""ros_codec against rclpy's own (de)serialization, for random messages (hypothesis).
+"""The raw CDR codec (:mod:`attitude_estimator.ros.codec`) against rclpy's own
+(de)serialisation, for random messages (hypothesis).
 
 No DDS: ``rclpy.serialization`` works without ``rclpy.init()``.
 """

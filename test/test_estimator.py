@@ -9,9 +9,11 @@ import pytest
 from conftest import DATASETS
 
 from attitude_estimator.core import quaternion as quat
-from attitude_estimator.core.estimator import AttitudeEstimator, Outcome, estimate_batch
+from attitude_estimator.core.batch import estimate_batch
+from attitude_estimator.core.estimator import AttitudeEstimator
+from attitude_estimator.core.outcome import Outcome
 from attitude_estimator.core.parameters import STANDARD_GRAVITY, EstimatorParameters
-from attitude_estimator.data.loaders import load_broad
+from attitude_estimator.data.broad import load_broad
 from attitude_estimator.evaluation.metrics import inclination_error
 
 BROAD = DATASETS / "broad"
@@ -246,7 +248,6 @@ def test_non_finite_inputs_never_reach_the_state(bad: float, position: int) -> N
     sample = [0.51, 0.01, 0.0, 0.0, 0.0, 0.0, G]
     sample[position] = bad
     assert est.update(*sample) is Outcome.NON_FINITE
-    assert not Outcome.NON_FINITE.accepted
     assert est.counts["non_finite"] == 1
     assert (est.quaternion, est.gyro_bias) == before[:2]
     np.testing.assert_array_equal(est.covariance(), before[2])
@@ -268,11 +269,10 @@ def test_rejections_are_counted_and_leave_the_state(sample, outcome) -> None:
     assert est.update(*sample) is outcome  # even the first sample cannot initialise
     assert not est.initialised and est.quaternion == (1.0, 0.0, 0.0, 0.0)
     est.update(0.49, 0.0, 0.0, 0.0, 0.0, 0.0, G)
-    before = (est.quaternion, est.gyro_bias, est._stamp)
+    before = (est.quaternion, est.gyro_bias, est.stamp)
     assert est.update(*sample) is outcome
-    assert (est.quaternion, est.gyro_bias, est._stamp) == before
+    assert (est.quaternion, est.gyro_bias, est.stamp) == before
     assert est.counts[outcome.value] == 2
-    assert not outcome.accepted
 
 
 def test_limits_are_inclusive_of_admissible_values() -> None:
@@ -305,11 +305,11 @@ def _fed(n: int = 200, dt: float = 1.0 / RATE, bias=(0.0, 0.0, 0.0)) -> Attitude
 
 def test_equal_and_slightly_older_stamps_are_stale() -> None:
     est = _fed()
-    last = est._stamp
+    last = est.stamp
     q = est.quaternion
     assert est.update(last, 0.1, 0.0, 0.0, 0.0, 0.0, G) is Outcome.STALE_STAMP
     assert est.update(last - 0.5, 0.1, 0.0, 0.0, 0.0, 0.0, G) is Outcome.STALE_STAMP
-    assert est.quaternion == q and est._stamp == last
+    assert est.quaternion == q and est.stamp == last
     assert est.counts["stale_stamp"] == 2
     assert est.update(last + 0.0025, 0.0, 0.0, 0.0, 0.0, 0.0, G) is Outcome.USED
 
@@ -319,8 +319,8 @@ def test_backward_jump_resets_and_reinitialises() -> None:
     assert abs(est.gyro_bias[0]) > 0.005
     tilt = quat.from_euler(0.2, 0.0, 0.0)
     accel = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G]))
-    assert est.update(est._stamp - 1.5, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.RESET
-    assert Outcome.RESET.accepted and est.initialised
+    assert est.update(est.stamp - 1.5, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.RESET
+    assert est.initialised
     np.testing.assert_allclose(est.quaternion, tilt, atol=1e-12)
     assert est.gyro_bias == (0.0, 0.0, 0.0)
     assert est.counts["reset"] == 1
@@ -331,23 +331,22 @@ def test_forward_gap_reinitialises_but_keeps_the_bias() -> None:
     bias = est.gyro_bias
     tilt = quat.from_euler(0.0, -0.3, 0.0)
     accel = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G]))
-    assert est.update(est._stamp + 0.2, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.GAP
-    assert Outcome.GAP.accepted
+    assert est.update(est.stamp + 0.2, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.GAP
     roll, pitch, _ = quat.to_euler(np.array(est.quaternion))  # heading is kept (next test)
     np.testing.assert_allclose((roll, pitch), (0.0, -0.3), atol=1e-12)
     assert est.gyro_bias == bias
     assert est.counts["gap"] == 1
-    assert est.update(est._stamp + 0.09, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.USED
+    assert est.update(est.stamp + 0.09, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.USED
 
 
 def test_forward_gap_keeps_the_heading() -> None:
     """After a gap, tilt comes from the accelerometer but the heading carries on (no yaw jump)."""
-    est = AttitudeEstimator()
+    est = AttitudeEstimator(EstimatorParameters(gyro_latency=0.0))  # output = state
     t = 1.0
     for _ in range(400):  # 2 s turning at 0.5 rad/s about the vertical, level
         t += 0.005
         est.update(t, 0.0, 0.0, 0.5, 0.0, 0.0, G)
-    yaw_before = quat.to_euler(np.array(est._q))[2]
+    yaw_before = quat.to_euler(np.array(est.quaternion))[2]
     assert abs(yaw_before) > 0.9
     tilt = quat.from_euler(0.0, -0.3, 0.0)
     accel = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G]))
@@ -359,7 +358,6 @@ def test_forward_gap_keeps_the_heading() -> None:
 
 def test_counts_cover_every_outcome_and_reset_clears_state() -> None:
     est = AttitudeEstimator()
-    assert set(est.counts) == {o.value for o in Outcome}
     est.update(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, G)
     est.update(1.01, 0.0, 0.0, 0.0, 0.0, 0.0, G)
     assert est.counts["initialised"] == 1 and est.counts["used"] == 1
@@ -394,15 +392,15 @@ def test_ned_output_is_enu_rotated() -> None:
 @pytest.mark.parametrize("log", ["sample_log_small.ulg", "sample_appended_multiple.ulg"])
 def test_px4_roll_pitch_match_ekf2(log: str) -> None:
     """Defaults on real PX4 IMU data: inclination within 0.15° RMS of PX4's own EKF2."""
-    from attitude_estimator.data.convert import read_px4
+    from attitude_estimator.data.px4 import load_px4
 
-    samples = read_px4((DATASETS / "px4") / log)
-    t = samples.imu_ns / 1e9
-    res = estimate_batch(t, samples.gyro, samples.accel)
-    t_ref = samples.reference_ns / 1e9
+    rec = load_px4((DATASETS / "px4") / log)
+    t = rec.stamps_ns / 1e9
+    res = estimate_batch(t, rec.gyro, rec.accel)
+    t_ref = rec.reference_stamps_ns / 1e9
     idx = np.clip(np.searchsorted(t, t_ref), 0, len(t) - 1)
     late = t_ref > t[0] + 1.0  # EKF2 was converged before the log started; give ours 1 s
-    err = np.degrees(inclination_error(res.quaternions[idx][late], samples.reference[late]))
+    err = np.degrees(inclination_error(res.quaternions[idx][late], rec.reference_samples[late]))
     assert np.sqrt(np.nanmean(err ** 2)) < 0.15  # measured 0.07° and 0.09°
 
 
@@ -439,7 +437,7 @@ def test_set_parameters_keeps_the_state() -> None:
         t += 0.005
         est.update(t, 0.01, 0.0, 0.3, 0.0, 0.0, G)
     q, bias, cov = est.quaternion, est.gyro_bias, est.covariance()
-    assert est.set_parameters(est.params.replace(gyro_noise_density=0.01, world_frame="ned"))
+    est.set_parameters(est.params.replace(gyro_noise_density=0.01, world_frame="ned"))
     assert est.gyro_bias == bias and est.initialised
     ned = np.array(est.quaternion)
     enu_back = quat.multiply(quat.conjugate([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0]), ned)

@@ -16,7 +16,7 @@ import pytest
 from conftest import DATASETS
 
 from attitude_estimator.core import quaternion as quat
-from attitude_estimator.data import loaders as datasets
+from attitude_estimator.data import loaders
 from attitude_estimator.data.recording import Recording
 from attitude_estimator.evaluation import metrics, peers, plots
 
@@ -69,7 +69,7 @@ def test_cli_json_schema_and_table(full_run: dict) -> None:
     document = full_run["json"]
     assert set(document) >= {"trials", "mean_inclination_rmse_deg"}
     entry = document["trials"][TRIAL.stem]
-    (rec,) = datasets.load(TRIAL)
+    (rec,) = loaders.load(TRIAL)
     assert entry["samples"] == len(rec)
     assert isinstance(entry["inclination_rmse_deg"], float)
     assert 0.0 < entry["inclination_rmse_deg"] < 10.0
@@ -87,7 +87,7 @@ def test_cli_estimates_csv(full_run: dict) -> None:
     assert rows[0] == ["t", "qw", "qx", "qy", "qz"]
     assert len(rows) - 1 == full_run["json"]["trials"][TRIAL.stem]["samples"]
     values = np.array(rows[1:], dtype=float)
-    (rec,) = datasets.load(TRIAL)
+    (rec,) = loaders.load(TRIAL)
     np.testing.assert_allclose(values[:, 0], rec.stamps, atol=1e-9)
     finite = np.all(np.isfinite(values[:, 1:]), axis=1)
     assert finite.mean() > 0.99
@@ -107,10 +107,10 @@ def test_cli_plots_are_real_images(full_run: dict) -> None:
 
 
 def test_cli_rmse_equals_metrics_of_estimate_batch(full_run: dict) -> None:
-    from attitude_estimator.core.estimator import estimate_batch
+    from attitude_estimator.core.batch import estimate_batch
     from attitude_estimator.core.parameters import EstimatorParameters
 
-    (rec,) = datasets.load(TRIAL)
+    (rec,) = loaders.load(TRIAL)
     batch = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters())
     direct = metrics.evaluate_trial(batch.quaternions, rec)
     entry = full_run["json"]["trials"][TRIAL.stem]
@@ -168,7 +168,7 @@ def test_compare_adds_peers_side_by_side(clip: Path, tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     document = json.loads((tmp_path / "r.json").read_text())
     entry = document["trials"]["clip_02"]
-    (rec,) = datasets.load(clip)
+    (rec,) = loaders.load(clip)
     for name in ("vqf", "fusion"):
         direct = metrics.evaluate_trial(peers.run_peer(name, rec), rec)
         assert entry["peers"][name]["inclination_rmse_deg"] == pytest.approx(
@@ -207,7 +207,7 @@ def test_px4_bag_reports_roll_pitch(tmp_path: Path) -> None:
     from attitude_estimator.data import convert
 
     bag = tmp_path / "px4_small"
-    convert.convert("px4", DATASETS / "px4" / "sample_log_small.ulg", bag)
+    convert.convert(DATASETS / "px4" / "sample_log_small.ulg", bag)
     result = run_cli(bag, "--json", tmp_path / "r.json")
     assert result.returncode == 0, result.stderr
     entry = json.loads((tmp_path / "r.json").read_text())["trials"]["px4_small"]

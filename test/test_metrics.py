@@ -15,7 +15,7 @@ RNG = np.random.default_rng(7)
 
 
 def random_orientations(n: int) -> np.ndarray:
-    return quat.normalize(RNG.normal(size=(n, 4)))
+    return quat.normalise(RNG.normal(size=(n, 4)))
 
 
 def world_rotation(axis: list[float], angle: float, n: int) -> np.ndarray:

@@ -1,16 +1,17 @@
-"""The node in-process over real DDS: attitude, bad input, time jumps, parameters, fast loop.
+"""The node in-process over real DDS: attitude, bad input, time jumps, parameters, outputs.
 
 Each test builds a fresh :class:`AttitudeEstimatorNode` in its own namespace plus a test node
 that publishes ``sensor_msgs/Imu`` and records the outputs. The estimator node's input is
 made reliable with a deep queue here so that no message is lost and counts are exact (the
-default best-effort input is exercised by ``test_node_process.py``).
+default best-effort input is exercised by ``test_node_process.py``). FastLoop has its own
+tests in ``test_fast_loop.py``; the ``harness_factory`` fixture is in ``conftest.py``.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,8 +29,14 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
 from attitude_estimator.core import quaternion as quat
-from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
-from attitude_estimator.ros.node import AttitudeEstimatorNode, FastLoop
+from attitude_estimator.core.estimator import AttitudeEstimator
+from attitude_estimator.data.ros_convention import (
+    nanoseconds_to_stamp,
+    quaternion_to_ros,
+    stamp_to_nanoseconds,
+    stamp_to_seconds,
+)
+from attitude_estimator.ros.node import AttitudeEstimatorNode
 from attitude_estimator.ros.node_parameters import config_yaml, parameter_declarations
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,7 +91,8 @@ def next_ns(samples: list[Sample]) -> int:
 
 
 def stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    """A message's ``header.stamp`` in integer nanoseconds."""
+    return stamp_to_nanoseconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
 
 
 def xyzw_to_wxyz(q) -> np.ndarray:
@@ -106,6 +114,23 @@ def inclination_deg(q: np.ndarray) -> float:
 def is_unit_finite(q) -> bool:
     v = (q.x, q.y, q.z, q.w)
     return all(math.isfinite(c) for c in v) and abs(sum(c * c for c in v) - 1.0) < 1e-6
+
+
+def offline_update(estimator: AttitudeEstimator, s: Sample) -> bool:
+    """Feed ``s`` to an offline estimator exactly as the node does; True if accepted."""
+    stamp = stamp_to_seconds(*nanoseconds_to_stamp(s.stamp_ns))
+    return estimator.update(stamp, *s.gyro, *s.accel).accepted
+
+
+def offline_attitudes(estimator: AttitudeEstimator,
+                      samples: Iterable[Sample]) -> list[tuple[float, ...]]:
+    """ROS (x, y, z, w) attitude after each accepted sample of ``samples``."""
+    return [quaternion_to_ros(estimator.quaternion) for s in samples
+            if offline_update(estimator, s)]
+
+
+def xyzw(q) -> tuple[float, float, float, float]:
+    return (q.x, q.y, q.z, q.w)
 
 
 # ---------------------------------------------------------------------------- harness
@@ -172,22 +197,6 @@ def make_harness(overrides: Iterable[Parameter] = (), reliable_input: bool = Tru
     assert h.wait_for(lambda: h.publisher.get_subscription_count() >= 1
                       and node.attitude_publisher.get_subscription_count() >= 1, 15.0)
     return h
-
-
-@pytest.fixture
-def harness_factory(rclpy_context) -> Iterator:
-    made: list[Harness] = []
-
-    def factory(*args, **kwargs) -> Harness:
-        h = make_harness(*args, **kwargs)
-        made.append(h)
-        return h
-
-    yield factory
-    for h in made:
-        h.executor.shutdown()
-        h.node.destroy_node()
-        h.peer.destroy_node()
 
 
 # ---------------------------------------------------------------------------- tests
@@ -290,24 +299,29 @@ def test_backward_time_jump_resets_and_gap_reinitialises(harness_factory) -> Non
 
 
 def test_runtime_parameter_change_applies_and_invalid_is_refused(harness_factory) -> None:
+    """Changes through the set_parameters service apply from the next sample on and keep the
+    filter state: the outputs equal an offline estimator changed at the same sample, bit for
+    bit. Invalid changes are refused with a reason and change nothing."""
     h = harness_factory()
+    offline = AttitudeEstimator(h.node.estimator_parameters)
     first = still(T0_NS, 0.5)
     h.send(first)
     h.wait_processed(len(first))
+    assert [xyzw(m.quaternion) for m in h.attitudes] == offline_attitudes(offline, first)
 
     results = h.set_parameters(Parameter("frame_id", value="body_imu"),
                                Parameter("publish_decimation", value=2),
                                Parameter("use_ekf", value=False))
     assert all(r.successful for r in results), results
-    assert h.node.estimator_parameters.use_ekf is False
-    assert h.node.get_parameter("use_ekf").value is False
-    second = still(next_ns(first), 0.5)
+    offline.set_parameters(offline.params.replace(use_ekf=False))
+    # a gyro bias the EKF would correct: gyro-only integration drifts in roll
+    second = [Sample(s.stamp_ns, gyro=(0.02, 0.0, 0.0)) for s in still(next_ns(first), 0.5)]
+    expected = offline_attitudes(offline, second)
     h.send(second)
     h.wait_processed(len(first) + len(second))
     new = h.attitudes[len(first):]
-    assert len(new) == len(second) // 2
+    assert [xyzw(m.quaternion) for m in new] == expected[::2]  # every 2nd, from the first
     assert all(m.header.frame_id == "body_imu" for m in new)
-    assert all(is_unit_finite(m.quaternion) for m in new)
 
     for bad in (Parameter("integrator", value="rk4"), Parameter("max_dt", value=-1.0),
                 Parameter("world_frame", value="nwu"), Parameter("qos_depth", value=3),
@@ -318,32 +332,44 @@ def test_runtime_parameter_change_applies_and_invalid_is_refused(harness_factory
         assert not result.successful, bad.name
         assert result.reason, bad.name
         assert h.node.get_parameter(bad.name).value == before
-    assert h.node.estimator_parameters.integrator == "exponential"
-    assert h.node.estimator_parameters.max_dt > 0
 
     (result,) = h.set_parameters(Parameter("integrator", value="first_order"))
     assert result.successful
-    assert h.node.estimator_parameters.integrator == "first_order"
-    third = still(next_ns(second), 0.2)
+    offline.set_parameters(offline.params.replace(integrator="first_order"))
+    third = roll_rotation(next_ns(second), 0.2, 0.5)
+    expected += offline_attitudes(offline, third)
     h.send(third)
     h.wait_processed(len(first) + len(second) + len(third))
-    assert inclination_deg(xyzw_to_wxyz(h.attitudes[-1].quaternion)) < 0.5
+    assert [xyzw(m.quaternion) for m in h.attitudes[len(first):]] == expected[::2]
 
 
-def test_publish_imu_carries_the_filter_orientation(harness_factory) -> None:
-    h = harness_factory([Parameter("publish_imu", value=True)])
-    stream = roll_rotation(T0_NS, 0.5, 0.5)
+@pytest.mark.parametrize("world_frame", ["enu", "ned"])
+def test_publish_imu_carries_the_filter_orientation(harness_factory, world_frame: str) -> None:
+    """imu/data = the input with orientation and orientation_covariance of the estimator
+    after that very sample (an offline estimator fed the same samples, compared exactly);
+    everything else of the input unchanged."""
+    h = harness_factory([Parameter("publish_imu", value=True),
+                         Parameter("world_frame", value=world_frame)])
+    offline = AttitudeEstimator(h.node.estimator_parameters)
+    level = still(T0_NS, 0.2)
+    stream = level + roll_rotation(next_ns(level), 0.5, 0.5)
     h.send(stream)
     h.wait_processed(len(stream))
     assert h.wait_for(lambda: len(h.imus) == len(stream))
     for imu, att, s in zip(h.imus, h.attitudes, stream, strict=True):
+        assert offline_update(offline, s)
         assert stamp_ns(imu) == stamp_ns(att) == s.stamp_ns
-        assert (imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w) == (
-            att.quaternion.x, att.quaternion.y, att.quaternion.z, att.quaternion.w)
-        assert (imu.angular_velocity.x, imu.linear_acceleration.y) == (s.gyro[0], s.accel[1])
-        cov = np.array(imu.orientation_covariance).reshape(3, 3)
-        assert np.all(np.isfinite(cov)) and np.allclose(cov, cov.T)
-        assert np.all(np.linalg.eigvalsh(cov) >= -1e-12) and cov.trace() > 0
+        assert xyzw(imu.orientation) == xyzw(att.quaternion) == quaternion_to_ros(
+            offline.quaternion)
+        expected = tuple(float(v) for v in offline.covariance().reshape(9))
+        assert tuple(imu.orientation_covariance) == expected
+        sent = imu_message(s)
+        assert (imu.header, imu.angular_velocity, imu.linear_acceleration) == (
+            sent.header, sent.angular_velocity, sent.linear_acceleration)
+        for name in ("angular_velocity_covariance", "linear_acceleration_covariance"):
+            assert tuple(getattr(imu, name)) == tuple(getattr(sent, name)), name
+    covariances = {tuple(m.orientation_covariance) for m in h.imus}
+    assert len(covariances) > 10  # the covariance evolves: each message carries its own
     # switched off at runtime: no more imu/data
     (result,) = h.set_parameters(Parameter("publish_imu", value=False))
     assert result.successful
@@ -354,9 +380,12 @@ def test_publish_imu_carries_the_filter_orientation(harness_factory) -> None:
 
 
 def test_diagnostics_report_counts_and_stale_input(harness_factory) -> None:
+    """After a stream stops: a stale-input WARN with the counts, and the filter status of the
+    estimator's final state (an offline estimator fed the same stream, as printed)."""
     h = harness_factory([Parameter("diagnostics_period", value=0.2),
                          Parameter("stale_input_timeout", value=0.3)])
-    good = still(T0_NS, 0.5)
+    turn = roll_rotation(T0_NS, 0.5, 1.0)  # tilted: the x and y uncertainties differ
+    good = turn + still(next_ns(turn), 0.3, accel=(0.0, G * math.sin(0.5), G * math.cos(0.5)))
     stream = [*good, Sample(next_ns(good), gyro=(math.nan, 0.0, 0.0))]
     h.send(stream)
     h.wait_processed(len(stream))
@@ -377,43 +406,17 @@ def test_diagnostics_report_counts_and_stale_input(harness_factory) -> None:
     assert values["used"] == str(len(stream) - 2)  # first sample initialises
     filt = {kv.key: kv.value for kv in ours("filter")[-1].values}
     assert filt["initialised"] == "True" and filt["use_ekf"] == "True"
-    assert float(filt["attitude std dev x [deg]"]) > 0.0
-    assert abs(float(filt["roll [deg]"])) < 0.5
-
-
-def test_plain_path_and_fast_loop_give_identical_outputs(harness_factory) -> None:
-    """The same stream through the executor callback path and FastLoop → identical /attitude."""
-    plain = harness_factory()
-    # the fast node runs alone under FastLoop; its recorder shares the plain executor
-    fast = harness_factory(executor=plain.executor, add_node_to_executor=False)
-    fast_executor = SingleThreadedExecutor()
-    fast_executor.add_node(fast.node)
-    loop = FastLoop(fast.node, fast_executor, period=0.05)
-    a = still(T0_NS, 0.5)
-    b = roll_rotation(next_ns(a), 0.5, 1.0)
-    bad = [Sample(next_ns(b), accel=(0.0, 0.0, 0.0)), Sample(next_ns(b), gyro=(math.inf, 0, 0))]
-    c = still(next_ns(b) - 3_000_000_000, 0.3, accel=(0.0, G * math.sin(0.5), G * math.cos(0.5)))
-    stream = a + b + bad + c
-    plain.send(stream)
-    fast.send(stream)
-
-    def both_done() -> bool:
-        loop.spin_once(0.005)
-        return (plain.node.counts["received"] == len(stream) == fast.node.counts["received"]
-                and len(plain.attitudes) == plain.node.counts["published"]
-                and len(fast.attitudes) == fast.node.counts["published"])
-
-    assert spin_until(plain.executor, both_done, 20.0)
-
-    def as_tuple(m: QuaternionStamped):
-        q = m.quaternion
-        return (stamp_ns(m), m.header.frame_id, q.x, q.y, q.z, q.w)
-
-    assert len(plain.attitudes) > len(a)
-    assert [as_tuple(m) for m in plain.attitudes] == [as_tuple(m) for m in fast.attitudes]
-    assert plain.node.counts == fast.node.counts
-    loop.destroy()
-    fast_executor.shutdown()
+    offline = AttitudeEstimator(h.node.estimator_parameters)  # the state after the stream
+    for s in stream:
+        offline_update(offline, s)
+    cov = offline.covariance()
+    roll, pitch, _ = quat.to_euler(offline.quaternion)
+    for axis, variance in zip("xyz", np.diag(cov), strict=True):
+        assert filt[f"attitude std dev {axis} [deg]"] == f"{math.degrees(math.sqrt(variance)):.6g}"
+    for axis, bias in zip("xyz", offline.gyro_bias, strict=True):
+        assert filt[f"gyro bias {axis} [rad/s]"] == f"{float(bias):.6g}"
+    assert filt["roll [deg]"] == f"{math.degrees(roll):.6g}"
+    assert filt["pitch [deg]"] == f"{math.degrees(pitch):.6g}"
 
 
 def test_config_yaml_lists_every_parameter_with_its_default() -> None:

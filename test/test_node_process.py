@@ -1,7 +1,8 @@
 """The installed console script ``attitude_estimator`` as a separate process, over real DDS.
 
 Black-box: the test only publishes ``sensor_msgs/Imu`` (best effort, as an IMU driver does)
-and reads ``/attitude``; the process runs :func:`attitude_estimator.ros.node.main` (the fast loop).
+and ``/clock``, calls the parameter services and reads ``/attitude`` and ``/diagnostics``; the
+process runs :func:`attitude_estimator.ros.node.main` (the fast loop).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from test_node import (
     STEP_NS,
@@ -39,6 +41,7 @@ from test_node import (
 )
 
 from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = Path(sys.executable).parent / "attitude_estimator"
@@ -238,3 +241,69 @@ def test_black_box_turn_then_garbage_then_recovery(run_estimator) -> None:
     assert inclination_deg(final) < 1.0
     assert process.stop(signal.SIGINT) == 0, process.stderr
     assert "Traceback" not in process.stderr
+
+
+SIM_T0_NS = 5_000 * 1_000_000_000
+"""Origin of the simulated /clock, far from the wall clock (~1.7e9 s): a stamp tells which
+clock the node used."""
+
+
+@pytest.mark.parametrize(("when", "clock"), [("at_start", False), ("at_start", True),
+                                             ("at_runtime", True)],
+                         ids=["at_start-no_clock", "at_start-clock", "at_runtime-clock"])
+def test_diagnostics_keep_coming_with_use_sim_time(run_estimator, when: str, clock: bool) -> None:
+    """use_sim_time:=true (at start or set at runtime), with or without a /clock publisher:
+    /diagnostics still arrive every diagnostics_period, stamped with the node's (simulated)
+    clock: 0 while no /clock message arrived, the published sim time once one did."""
+    namespace = f"/sim{next(_counter)}"
+    frame_id = f"sim_imu{next(_counter)}"  # the diagnostics' hardware_id: only our node's
+    args = ["--ros-args", "-r", f"__ns:={namespace}", "-p", "diagnostics_period:=0.2",
+            "-p", f"frame_id:={frame_id}"]
+    if when == "at_start":
+        args += ["-p", "use_sim_time:=true"]
+    process, peer = run_estimator(args, namespace)
+    clock_publisher = peer.node.create_publisher(Clock, "/clock", 10) if clock else None
+    started = time.monotonic()
+
+    def publish_clock() -> None:
+        if clock_publisher is not None:
+            elapsed_ns = round((time.monotonic() - started) * 1e9)
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = nanoseconds_to_stamp(SIM_T0_NS + elapsed_ns)
+            clock_publisher.publish(msg)
+
+    def stamps() -> list[int]:
+        return [stamp_ns(a) for a in peer.diagnostics
+                if any(s.hardware_id == frame_id for s in a.status)]
+
+    def wait_for_stamps(predicate, count: int, timeout: float = 15.0) -> bool:
+        """Spin (publishing /clock at ~100 Hz) until ``count`` of our diagnostics arrived
+        whose stamp satisfies ``predicate``."""
+        deadline = time.monotonic() + timeout
+        while sum(1 for t in stamps() if predicate(t)) < count:
+            if time.monotonic() > deadline:
+                return False
+            publish_clock()
+            peer.executor.spin_once(timeout_sec=0.01)
+        return True
+
+    def wall(t: int) -> bool:
+        return abs(t - time.time_ns()) < 60 * 1_000_000_000
+
+    def simulated(t: int) -> bool:  # the published clock, not the wall clock
+        return SIM_T0_NS <= t <= SIM_T0_NS + round((time.monotonic() - started + 1) * 1e9)
+
+    if when == "at_runtime":
+        assert wait_for_stamps(wall, 1), stamps()
+        client = peer.node.create_client(SetParameters,
+                                         f"{namespace}/attitude_estimator/set_parameters")
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter("use_sim_time", value=True).to_parameter_msg()]))
+        assert spin_until(peer.executor, future.done, 10.0)
+        assert future.result().results[0].successful
+    expected = simulated if clock else (lambda t: t == 0)  # sim time without /clock: 0
+    assert wait_for_stamps(expected, 3), (
+        f"no /diagnostics on the {'simulated' if clock else 'unset sim'} clock: {stamps()}")
+    assert process.proc.poll() is None, process.stderr
+    assert process.stop(signal.SIGINT) == 0, process.stderr

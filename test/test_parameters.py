@@ -26,13 +26,12 @@ def test_defaults_are_valid_and_documented() -> None:
             assert meta["min"] <= f.default <= meta["max"], f.name
 
 
-def test_fields_doc_and_metadata_cover_every_field() -> None:
+def test_metadata_covers_every_field() -> None:
     names = [f.name for f in dataclasses.fields(EstimatorParameters)]
-    doc = EstimatorParameters.fields_doc()
-    assert list(doc) == names
-    description, unit, lo, hi = doc["max_dt"]
-    assert unit == "s" and lo < EstimatorParameters().max_dt < hi and "gap" in description
     meta = EstimatorParameters.field_metadata()
+    assert list(meta) == names
+    assert meta["max_dt"]["unit"] == "s" and "gap" in meta["max_dt"]["description"]
+    assert meta["max_dt"]["min"] < EstimatorParameters().max_dt < meta["max_dt"]["max"]
     assert meta["world_frame"]["choices"] == ("enu", "ned")
     assert meta["integrator"]["choices"] == ("exponential", "first_order")
     assert meta["gyro_noise_density"]["default"] == EstimatorParameters().gyro_noise_density

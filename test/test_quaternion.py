@@ -226,12 +226,12 @@ def test_zero_rate_leaves_orientation_unchanged():
 @pytest.mark.parametrize(
     ("function", "args"),
     [
-        (Q.normalize, ([0.0, 0, 0, 0],)),
+        (Q.normalise, ([0.0, 0, 0, 0],)),
         (Q.inverse, ([0.0, 0, 0, 0],)),
-        (Q.normalize, ([1.0, 0, 0],)),
+        (Q.normalise, ([1.0, 0, 0],)),
         (Q.multiply, ([1.0, 0, 0, 0], [1.0, 0, 0])),
         (Q.rotate, ([1.0, 0, 0, 0], [1.0, 0])),
-        (Q.normalize, ([np.nan, 0, 0, 1],)),
+        (Q.normalise, ([np.nan, 0, 0, 1],)),
         (Q.multiply, ([np.inf, 0, 0, 1], [1.0, 0, 0, 0])),
         (Q.exp, ([np.nan, 0, 0],)),
         (Q.integrate_exponential, ([1.0, 0, 0, 0], [0, 0, 1.0], -0.1)),
@@ -240,7 +240,7 @@ def test_zero_rate_leaves_orientation_unchanged():
         (Q.from_matrix, (np.ones((3, 3)),)),
         (Q.from_matrix, (np.eye(4),)),
         (Q.integrate_exponential_batch, ([1.0, 0, 0, 0], np.zeros((3, 3)), np.zeros(2))),
-        (Q.normalize, ("not a quaternion",)),
+        (Q.normalise, ("not a quaternion",)),
     ],
 )
 def test_bad_input_raises_value_error(function, args):

@@ -31,9 +31,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
-from attitude_estimator.core.estimator import AttitudeEstimator, Outcome
+from attitude_estimator.core.estimator import AttitudeEstimator
+from attitude_estimator.core.outcome import REJECTION_REASONS, Outcome
 from attitude_estimator.core.parameters import EstimatorParameters
-from attitude_estimator.ros.diagnostics import REJECTION_REASONS
 from attitude_estimator.ros.node import AttitudeEstimatorNode
 
 G = 9.80665

@@ -3,7 +3,7 @@
 The node (:class:`AttitudeEstimatorNode`, default parameters: best-effort input) and a
 collector of ``/attitude`` spin in an executor thread; :func:`replay.play` publishes the bag
 from the test thread. The live outputs must equal the offline batch (``estimate_batch`` on
-``bagio.load_bag``) sample for sample, and score the same as ``evaluate``.
+``bags.load_bag``) sample for sample, and score the same as ``evaluate``.
 """
 
 from __future__ import annotations
@@ -24,11 +24,12 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
-from attitude_estimator.core.estimator import estimate_batch
+from attitude_estimator.core.batch import estimate_batch
 from attitude_estimator.data.bags import load_bag
-from attitude_estimator.data.ros_convention import quaternion_from_ros
+from attitude_estimator.data.estimates_csv import read_estimates
+from attitude_estimator.data.ros_convention import quaternion_from_ros, stamp_to_nanoseconds
 from attitude_estimator.evaluation import evaluate, metrics
-from attitude_estimator.ros import capture as record
+from attitude_estimator.evaluation.bag_summary import summarise
 from attitude_estimator.ros import replay
 from attitude_estimator.ros.node import AttitudeEstimatorNode
 
@@ -78,7 +79,7 @@ class Live:
     def outputs(self) -> tuple[np.ndarray, np.ndarray]:
         """(stamps ns (M,), quaternions w, x, y, z (M, 4)) received on /attitude."""
         msgs = [deserialize_message(b, QuaternionStamped) for b in list(self.raw)]
-        ns = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        ns = np.array([stamp_to_nanoseconds(m.header.stamp.sec, m.header.stamp.nanosec)
                        for m in msgs], dtype=np.int64)
         q = np.array([quaternion_from_ros((m.quaternion.x, m.quaternion.y, m.quaternion.z,
                                            m.quaternion.w)) for m in msgs]).reshape(-1, 4)
@@ -118,7 +119,7 @@ def test_live_replay_equals_offline_batch_and_evaluate(live: Live, name: str) ->
     assert counts["invalid_output"] == 0
     ns, q = live.outputs()
     assert len(ns) == len(rec)  # every IMU message produced an output
-    np.testing.assert_array_equal(ns, rec.extra["stamps_ns"])
+    np.testing.assert_array_equal(ns, rec.stamps_ns)
     max_diff = float(np.max(np.abs(q - offline.quaternions)))
     print(f"{name}: {len(ns)} outputs, live vs offline max |Δq| = {max_diff:.3g}")
     assert max_diff <= 1e-9
@@ -155,7 +156,7 @@ def test_loop_replay_resets_once_per_restart(live: Live) -> None:
 
 def test_start_and_duration_select_a_window(live: Live) -> None:
     bag = BAGS / "px4_sample_log_small"
-    ns = load_bag(bag).extra["stamps_ns"]
+    ns = load_bag(bag).stamps_ns
     lo = ns[0] + 2_000_000_000
     expected = int(np.sum((ns >= lo) & (ns < lo + 1_000_000_000)))
     summary = live.play(bag, start=2.0, duration=1.0)
@@ -165,12 +166,12 @@ def test_start_and_duration_select_a_window(live: Live) -> None:
     assert out_ns[0] >= lo and len(out_ns) == expected
 
 
-def test_replay_cli_and_recorder_in_subprocesses(live: Live, tmp_path: Path) -> None:
-    """`python -m ...replay` and `...record` as a user runs them, against the in-process node."""
+def test_replay_cli_and_capture_in_subprocesses(live: Live, tmp_path: Path) -> None:
+    """`python -m ...replay` and `...capture` as a user runs them, against the in-process node."""
     bag = BAGS / "px4_sample_appended_multiple"
     n = len(load_bag(bag))
     csv_path = tmp_path / "attitude.csv"
-    recorder = subprocess.Popen(
+    capture = subprocess.Popen(
         [sys.executable, "-m", "attitude_estimator.ros.capture", str(csv_path), "--count", str(n),
          "--wait-timeout", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -179,17 +180,21 @@ def test_replay_cli_and_recorder_in_subprocesses(live: Live, tmp_path: Path) -> 
             [sys.executable, "-m", "attitude_estimator.ros.replay", str(bag), "--rate", "4",
              "--wait-timeout", "30"], capture_output=True, text=True, timeout=120)
         assert player.returncode == 0, player.stderr
-        _, err = recorder.communicate(timeout=60)
+        out, err = capture.communicate(timeout=60)
     finally:
-        recorder.kill()
-    assert recorder.returncode == 0, err
-    ns, q = record.read_csv(csv_path)
+        capture.kill()
+    assert capture.returncode == 0, err
+    assert f"capture: attitude: {n} -> {csv_path}" in out
+    ns, q = read_estimates(csv_path)
     live_ns, live_q = live.outputs()
     assert len(ns) == n
     np.testing.assert_array_equal(ns, live_ns)
     np.testing.assert_array_equal(q, live_q)  # CSV round-trips the floats exactly
-    text = record.summarise(csv_path, bag)
+    text = summarise(csv_path, bag)
     assert "100.0 % covered" in text and "PX4 EKF2" in text
+    cli = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.capture", str(csv_path),
+                          "--summarise", str(bag)], capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 0 and cli.stdout.strip() == text
 
 
 def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -> None:
@@ -214,21 +219,23 @@ def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -
         assert result.stderr.strip().startswith("replay: error:")
 
 
-def test_record_cli_errors_are_one_line(tmp_path: Path) -> None:
+def test_capture_cli_errors_are_one_line(tmp_path: Path) -> None:
     bad_csv = tmp_path / "bad.csv"
     bad_csv.write_text("a,b\n1,2\n")
     cases = [
         ([str(tmp_path / "missing.csv"), "--summarise", str(BAGS / "px4_sample_log_small")],
          "cannot read"),
-        ([str(bad_csv), "--summarise", str(BAGS / "px4_sample_log_small")], "not a recorded CSV"),
+        ([str(bad_csv), "--summarise", str(BAGS / "px4_sample_log_small")],
+         "not an estimates CSV"),
         ([str(bad_csv), "--summarise", str(tmp_path / "nobag")], "no such bag"),
-        ([str(tmp_path / "x.csv"), "--topics", "odom"], "cannot record odom"),
+        ([str(tmp_path / "x.csv"), "--topics", "odom"], "cannot capture odom"),
     ]
     for args, text in cases:
         result = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.capture", *args],
                                 capture_output=True, text=True, timeout=60)
         assert result.returncode == 1, (args, result.stderr)
         assert "Traceback" not in result.stderr and text in result.stderr
+        assert result.stderr.startswith("capture: error:")
         assert len(result.stderr.strip().splitlines()) == 1
 
 

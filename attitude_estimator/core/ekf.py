@@ -7,8 +7,9 @@ the IMU rate, the closed-form transition and noise are
     F = [[I, −M], [0, I]],  M = Σ_k R(q_k) Δt_k,
     Q = diag(σ_g² T I, σ_bw² T I)          (isotropic gyro noise is rotation invariant).
 
-``M`` comes from the accumulators ``T`` and ``S_ij = Σ q_i q_j Δt`` that the estimator keeps per
-sample (for a unit quaternion ``R(q)`` is linear in the products ``q_i q_j``).
+``M`` comes from the :class:`~.interval.TransitionSums` ``T`` and ``S_ij = Σ q_i q_j Δt`` that
+the estimator keeps per sample (for a unit quaternion ``R(q)`` is linear in the products
+``q_i q_j``).
 
 Measurements:
 
@@ -20,7 +21,8 @@ Measurements:
   low-pass stage is rotated by ``δθ + Λ_i δb``. Skipped when ``||ā| − g|/g`` of the interval's
   mean specific force ``ā`` exceeds ``gate_accel_deviation`` (vibration averages out of ``ā``);
   soft-gated above ``innovation_gate`` (Mahalanobis distance ``d``: noise × ``d²/gate²``);
-* gyro bias at rest: the interval's mean rate, ``H = [0, I]``, noise ``σ_g²/T + σ_rest²``.
+* gyro bias at rest (:mod:`.rest` decides): the interval's mean rate, ``H = [0, I]``, noise
+  ``σ_g²/T + σ_rest²``.
 
 Kalman algebra: filterpy. Measured on this machine (CPython 3.11, numpy 2.4, 6 states, 2
 measurements): ``KalmanFilter.predict() + update()`` ≈ 19 µs, the functional
@@ -32,23 +34,38 @@ occasional 3-D rest measurement. The covariance is symmetrised after each correc
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 from filterpy.kalman import update as kalman_update
 from numpy.typing import NDArray
 
+from attitude_estimator.core.interval import MotionSums, TransitionSums
 from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.core.rest import RestDetector
 
-_REST_REFERENCE_TAU = 0.25  # s: slow reference the rest detector compares each interval with
-_REST_SNAP = 10.0  # × rest thresholds: a larger jump of the interval mean restarts the reference
+
+class Correction(NamedTuple):
+    """What one EKF update asks the estimator to apply (rotation vectors in rad, world frame).
+
+    ``attitude`` = δθ for ``q ← exp(½δθ) ⊗ q``; ``stage1`` / ``stage2`` = ``δθ + Λ_i δb`` for
+    the two low-pass stages; ``gyro_bias`` = the corrected, clipped bias (rad/s).
+    """
+
+    attitude: tuple[float, float, float]
+    stage1: tuple[float, float, float]
+    stage2: tuple[float, float, float]
+    gyro_bias: tuple[float, float, float]
+
+
 _H_GRAVITY = np.array([[0.0, -1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BIAS = np.hstack([np.zeros((3, 3)), np.eye(3)])
 
 
-def transition_matrix(acc: tuple[float, ...]) -> NDArray[np.float64]:
-    """``M = Σ R(q_k) Δt_k`` (3×3) from ``(T, Sxx, Syy, Szz, Sxy, Sxz, Syz, Swx, Swy, Swz)``."""
-    T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = acc
+def transition_matrix(sums: TransitionSums) -> NDArray[np.float64]:
+    """``M = Σ R(q_k) Δt_k`` (3×3, s) from the interval's :class:`TransitionSums`."""
+    T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = sums
     return np.array([
         [T - 2.0 * (syy + szz), 2.0 * (sxy - swz), 2.0 * (sxz + swy)],
         [2.0 * (sxy + swz), T - 2.0 * (sxx + szz), 2.0 * (syz - swx)],
@@ -57,7 +74,7 @@ def transition_matrix(acc: tuple[float, ...]) -> NDArray[np.float64]:
 
 
 class GravityEkf:
-    """Covariance, measurements and rest detection of the error-state EKF."""
+    """Covariance and measurements of the error-state EKF (state ``P``, 6×6)."""
 
     def __init__(self, params: EstimatorParameters) -> None:
         self.params = params
@@ -65,12 +82,18 @@ class GravityEkf:
         self._kf = KalmanFilter(dim_x=6, dim_z=2)
         self._kf.H = _H_GRAVITY.copy()
         self._zero_x = np.zeros((6, 1))
+        self.rest = RestDetector(params)
         self.reset()
 
     def configure(self) -> None:
-        """Derived noise constants from ``self.params`` (also after a parameter change)."""
+        """Derived noise constants from ``self.params``."""
         self._qg = self.params.gyro_noise_density ** 2
         self._qb = self.params.gyro_bias_random_walk ** 2
+
+    def set_parameters(self, params: EstimatorParameters) -> None:
+        """Use ``params`` from the next correction on (state and covariance kept)."""
+        self.params = self.rest.params = params
+        self.configure()
 
     def reset(self) -> None:
         """Prior: tilt ``init_tilt_sigma``, heading unknown (σ = π), bias from the parameters."""
@@ -90,10 +113,8 @@ class GravityEkf:
         else:
             P[3:, 3:] = np.eye(3) * p.gyro_bias_initial_sigma ** 2
         self.P = P
-        self.at_rest = False
         self.gating_active = False
-        self._rest_time = 0.0
-        self._rest_ref: tuple[float, ...] | None = None
+        self.rest.restart()
         # lag of the low-pass stages: Λ_i = S(t) − LP_i[S](t), S = ∫R dt (see correct())
         self._lag1 = np.zeros((3, 3))
         self._lag2 = np.zeros((3, 3))
@@ -101,29 +122,33 @@ class GravityEkf:
         self._time = 0.0
 
     # ------------------------------------------------------------------ propagation
-    def _transition(self, acc: tuple[float, ...]) -> tuple[NDArray, NDArray, NDArray]:
-        T = acc[0]
+    def _transition(self, sums: TransitionSums) -> tuple[NDArray, NDArray, NDArray]:
+        """``F``, ``Q`` and ``M`` of one interval (see module docstring)."""
+        T = sums.span
         F = np.eye(6)
-        M = transition_matrix(acc)
+        M = transition_matrix(sums)
         F[:3, 3:] = -M
         Q = np.diag([self._qg * T] * 3 + [self._qb * T] * 3)
         return F, Q, M
 
-    def propagate(self, acc: tuple[float, ...]) -> None:
+    def propagate(self, sums: TransitionSums) -> None:
         """Covariance only (gyro-only mode): ``P ← F P Fᵀ + Q``."""
-        F, Q, _ = self._transition(acc)
+        F, Q, _ = self._transition(sums)
         self.P = F @ self.P @ F.T + Q
 
-    def attitude_covariance(self, acc: tuple[float, ...]) -> NDArray[np.float64]:
-        """World-frame attitude covariance propagated from the last correction by ``acc``."""
+    def attitude_covariance(self, sums: TransitionSums) -> NDArray[np.float64]:
+        """World-frame attitude covariance (3×3, rad²) propagated from the last correction over
+        the samples summed in ``sums``."""
         P = self.P
-        M = transition_matrix(acc)
+        M = transition_matrix(sums)
         Ptb = P[:3, 3:] @ M.T
         return (P[:3, :3] - Ptb - Ptb.T + M @ P[3:, 3:] @ M.T
-                + np.eye(3) * (self._qg * acc[0]))
+                + np.eye(3) * (self._qg * sums.span))
 
-    def attitude_covariances(self, snaps: list) -> NDArray[np.float64]:
-        """Vectorised :meth:`attitude_covariance` for ``[(P, acc) | None, ...]`` (NaN for None)."""
+    def attitude_covariances(self, snaps: list[tuple[NDArray, TransitionSums] | None]
+                             ) -> NDArray[np.float64]:
+        """Vectorised :meth:`attitude_covariance` for ``[(P, sums) | None, ...]`` (NaN rows for
+        None): ``(N, 3, 3)`` rad²."""
         n = len(snaps)
         out = np.full((n, 3, 3), np.nan)
         idx = [i for i, s in enumerate(snaps) if s is not None]
@@ -150,51 +175,25 @@ class GravityEkf:
         return out
 
     # ------------------------------------------------------------------ correction
-    def _detect_rest(self, T: float, mot: tuple) -> tuple[float, float, float] | None:
-        """Update the rest detector; return the interval's mean rate if at rest for long enough."""
-        p = self.params
-        n, sgx, sgy, sgz, sg2, sax, say, saz, sa2, _ = mot
-        inv = 1.0 / n
-        mgx, mgy, mgz = sgx * inv, sgy * inv, sgz * inv
-        max_, may, maz = sax * inv, say * inv, saz * inv
-        var_g = max(sg2 * inv - (mgx * mgx + mgy * mgy + mgz * mgz), 0.0)
-        var_a = max(sa2 * inv - (max_ * max_ + may * may + maz * maz), 0.0)
-        ref = self._rest_ref
-        snap_g = (_REST_SNAP * p.rest_rate_threshold) ** 2
-        snap_a = (_REST_SNAP * p.rest_accel_threshold) ** 2
-        if ref is None or (
-                (mgx - ref[0]) ** 2 + (mgy - ref[1]) ** 2 + (mgz - ref[2]) ** 2 > snap_g
-                or (max_ - ref[3]) ** 2 + (may - ref[4]) ** 2 + (maz - ref[5]) ** 2 > snap_a):
-            # first interval, or a change far beyond the thresholds (a jolt, a turn): start the
-            # reference afresh instead of letting it decay from the transient
-            ref = (mgx, mgy, mgz, max_, may, maz)
-        k = min(1.0, T / _REST_REFERENCE_TAU)
-        ref = tuple(r + k * (m - r) for r, m in zip(ref, (mgx, mgy, mgz, max_, may, maz),
-                                                     strict=True))
-        self._rest_ref = ref
-        dg = (mgx - ref[0]) ** 2 + (mgy - ref[1]) ** 2 + (mgz - ref[2]) ** 2 + var_g
-        da = (max_ - ref[3]) ** 2 + (may - ref[4]) ** 2 + (maz - ref[5]) ** 2 + var_a
-        bmax = p.gyro_bias_max
-        still = (dg < p.rest_rate_threshold ** 2 and da < p.rest_accel_threshold ** 2
-                 and abs(ref[0]) < bmax and abs(ref[1]) < bmax and abs(ref[2]) < bmax)
-        self._rest_time = self._rest_time + T if still else 0.0
-        self.at_rest = self._rest_time >= p.rest_min_time
-        return (mgx, mgy, mgz) if self.at_rest else None
+    @property
+    def at_rest(self) -> bool:
+        """The rest detector's verdict at the last correction."""
+        return self.rest.at_rest
 
-    def correct(self, acc: tuple[float, ...], mot: tuple, gravity_lp: tuple[float, float, float],
-                bias: tuple[float, float, float], hold: bool = False, trusted: bool = False):
+    def correct(self, sums: TransitionSums, motion: MotionSums,
+                gravity_lp: tuple[float, float, float], bias: tuple[float, float, float],
+                hold: bool = False, trusted: bool = False) -> Correction | None:
         """Predict over the interval, fuse gravity (and the rest bias); ``hold`` skips gravity,
         ``trusted`` (a quasi-static interval) skips the soft innovation gate.
 
-        Returns ``((δθ, δθ + Λ₁δb, δθ + Λ₂δb), new_bias)``: the rotation vectors (rad, world
-        frame) to apply to ``q`` and to the two low-pass stages, and the corrected, clipped
-        bias; ``(None, None)`` if nothing was fused (the covariance is still propagated).
+        Returns the :class:`Correction` to apply, or None if nothing was fused (the covariance
+        is still propagated).
         """
         p = self.params
-        T = acc[0]
+        T = sums.span
         self._time += T
         kf = self._kf
-        F, Q, M = self._transition(acc)
+        F, Q, M = self._transition(sums)
         kf.x = self._zero_x.copy()
         kf.P = self.P
         kf.F = F
@@ -211,11 +210,12 @@ class GravityEkf:
             k = 1.0 / self._n_corr
         lag1 = self._lag1 = (1.0 - k) * (self._lag1 + M)
         lag2 = self._lag2 = lag1.copy() if averaging else (1.0 - k) * (self._lag2 + M) + k * lag1
-        rest_rate = self._detect_rest(T, mot)
+        rest_rate = self.rest.update(T, motion)
         # ---- gravity direction (skipped when the interval's mean specific force is far from g;
         # the vector mean lets vibration average out)
-        inv_n = 1.0 / mot[0]
-        mean_a = math.sqrt((mot[5] * inv_n) ** 2 + (mot[6] * inv_n) ** 2 + (mot[7] * inv_n) ** 2)
+        inv_n = 1.0 / motion.count
+        mean_a = math.sqrt((motion.accel_x * inv_n) ** 2 + (motion.accel_y * inv_n) ** 2
+                           + (motion.accel_z * inv_n) ** 2)
         m_dev = abs(mean_a - p.gravity) / p.gravity
         gx, gy, gz = gravity_lp
         gn = math.sqrt(gx * gx + gy * gy + gz * gz)
@@ -247,11 +247,12 @@ class GravityEkf:
             fused = True
         self.P = 0.5 * (P + P.T)
         if not fused:
-            return None, None
+            return None
         bmax = p.gyro_bias_max
         new_bias = tuple(min(bmax, max(-bmax, b + float(d)))
                          for b, d in zip(bias, x[3:], strict=True))
         dtheta, dbias = x[:3], x[3:]
         c1 = dtheta + lag1 @ dbias
         c2 = dtheta + lag2 @ dbias
-        return (tuple(dtheta.tolist()), tuple(c1.tolist()), tuple(c2.tolist())), new_bias
+        return Correction(tuple(dtheta.tolist()), tuple(c1.tolist()), tuple(c2.tolist()),
+                          new_bias)

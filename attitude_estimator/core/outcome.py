@@ -37,5 +37,9 @@ class Outcome(str, enum.Enum):
 
 
 ACCEPTED = frozenset({Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP})
+NODE_ONLY = frozenset({Outcome.NO_GYRO, Outcome.MALFORMED})
+"""Reasons only the ROS node can see: the core never returns (or counts) them."""
+CORE_OUTCOMES: tuple[Outcome, ...] = tuple(o for o in Outcome if o not in NODE_ONLY)
+"""What :meth:`AttitudeEstimator.update` can return (the keys of its ``counts``)."""
 REJECTION_REASONS: tuple[str, ...] = tuple(o.value for o in Outcome if o not in ACCEPTED)
 """Counter keys of every reason a sample can be dropped for, in declaration order."""

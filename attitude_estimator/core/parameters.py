@@ -1,9 +1,10 @@
 """Estimator parameters: one frozen, validated dataclass.
 
 Every field carries metadata ``description``, ``unit``, ``min``, ``max`` (and ``choices`` for
-strings), which :meth:`EstimatorParameters.fields_doc` exposes so the ROS node can turn them into
-parameter descriptors. Construction validates every field and raises :class:`ValueError` naming
-the field and the reason; :meth:`EstimatorParameters.replace` returns a validated copy.
+strings), which :meth:`EstimatorParameters.field_metadata` exposes so the ROS node can turn them
+into parameter descriptors (and the YAML and README table). Construction validates every
+field and raises :class:`ValueError` naming the field and the reason;
+:meth:`EstimatorParameters.replace` returns a validated copy.
 
 The defaults work for a drone IMU sampled at 200–1000 Hz (and for the BROAD handheld IMU at
 285.7 Hz): they describe physical quantities (noise densities, time constants, thresholds),
@@ -16,6 +17,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
+
+from attitude_estimator.core.frames import WORLD_FRAMES
 
 STANDARD_GRAVITY = 9.80665
 """m/s², the conventional value (ISO 80000-3)."""
@@ -43,7 +46,7 @@ class EstimatorParameters:
                              "(eq 1.10) or 'first_order' q+½q⊗ωΔt normalised (eq 1.9)",
                              choices=("exponential", "first_order"))
     world_frame: str = _field("enu", "World frame of the output orientation (REP-103 ENU, "
-                              "or NED)", choices=("enu", "ned"))
+                              "or NED)", choices=tuple(WORLD_FRAMES))
     gyro_latency: float = _field(0.0025, "Latency of the gyro relative to the true motion "
                                  "(sensor filter group delay): the output orientation is "
                                  "predicted this far ahead with the current bias-corrected "
@@ -157,12 +160,6 @@ class EstimatorParameters:
         if unknown:
             raise ValueError(f"unknown parameter(s): {', '.join(unknown)}")
         return dataclasses.replace(self, **changes)
-
-    @classmethod
-    def fields_doc(cls) -> dict[str, tuple[str, str, float | None, float | None]]:
-        """``{name: (description, unit, min, max)}`` for every field (choices: see metadata)."""
-        return {f.name: (f.metadata["description"], f.metadata["unit"], f.metadata["min"],
-                         f.metadata["max"]) for f in dataclasses.fields(cls)}
 
     @classmethod
     def field_metadata(cls) -> dict[str, dict[str, Any]]:

@@ -99,7 +99,7 @@ def _nonzero_norm(q: Array, what: str) -> Array:
     return n
 
 
-def normalize(q: ArrayLike) -> Array:
+def normalise(q: ArrayLike) -> Array:
     """``q / |q|``. The sign is kept (``q`` and ``−q`` are the same rotation), so that a
     sequence of integrated quaternions stays continuous."""
     q = _quat(q)
@@ -123,7 +123,7 @@ def rotate(q: ArrayLike, v: ArrayLike) -> Array:
 
     With ``q`` sensor → world this maps a sensor-frame vector into the world frame.
     """
-    q = normalize(q)
+    q = normalise(q)
     v = _vec(v)
     return multiply(multiply(q, _pure(v)), conjugate(q))[..., 1:]
 
@@ -151,7 +151,7 @@ def log(q: ArrayLike) -> Array:
     For ``q`` and ``−q`` (the same rotation) this returns different vectors; use
     :func:`to_rotation_vector` for the shortest rotation.
     """
-    q = normalize(q)
+    q = normalise(q)
     w = q[..., :1]
     xyz = q[..., 1:]
     s = np.linalg.norm(xyz, axis=-1, keepdims=True)  # = sin|v|
@@ -177,7 +177,7 @@ def from_rotation_vector(rotation_vector: ArrayLike) -> Array:
 
 def to_rotation_vector(q: ArrayLike) -> Array:
     """Unit quaternion → rotation vector ``θ û`` (rad) of the shortest rotation, ``θ ∈ [0, π]``."""
-    q = normalize(q)
+    q = normalise(q)
     q = np.where(q[..., :1] < 0.0, -q, q)
     return 2.0 * log(q)
 
@@ -205,7 +205,7 @@ def to_axis_angle(q: ArrayLike) -> tuple[Array, Array | float]:
 
 def to_matrix(q: ArrayLike) -> Array:
     """Unit quaternion → rotation matrix ``R`` with ``R v = q ⊗ v ⊗ q*``; shape ``(..., 3, 3)``."""
-    w, x, y, z = np.moveaxis(normalize(q), -1, 0)
+    w, x, y, z = np.moveaxis(normalise(q), -1, 0)
     return np.stack(
         [
             np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
@@ -257,7 +257,7 @@ def from_matrix(matrix: ArrayLike) -> Array:
 def to_euler(q: ArrayLike) -> tuple[Array | float, Array | float, Array | float]:
     """Unit quaternion → ``(roll, pitch, yaw)`` in rad, intrinsic Z-Y'-X'' (yaw, then pitch,
     then roll: ``q = q_z(yaw) ⊗ q_y(pitch) ⊗ q_x(roll)``), pitch ∈ [−π/2, π/2]."""
-    w, x, y, z = np.moveaxis(normalize(q), -1, 0)
+    w, x, y, z = np.moveaxis(normalise(q), -1, 0)
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -295,19 +295,19 @@ def integrate_exponential(q: ArrayLike, omega: ArrayLike, dt: ArrayLike) -> Arra
     the result is renormalised so rounding never accumulates.
     """
     dt = _check_dt(dt)
-    return normalize(multiply(normalize(q), exp(0.5 * _vec(omega, "omega") * dt[..., None])))
+    return normalise(multiply(normalise(q), exp(0.5 * _vec(omega, "omega") * dt[..., None])))
 
 
 def integrate_first_order(q: ArrayLike, omega: ArrayLike, dt: ArrayLike) -> Array:
     """One step of eq. 1.9: ``q + ½ q ⊗ (0, ω) Δt``, renormalised. Local error O(Δt²)."""
     dt = _check_dt(dt)
-    q = normalize(q)
+    q = normalise(q)
     step = multiply(q, _pure(_vec(omega, "omega")))
-    return normalize(q + 0.5 * step * dt[..., None])
+    return normalise(q + 0.5 * step * dt[..., None])
 
 
 def _integrate_batch(q0: ArrayLike, omegas: ArrayLike, dts: ArrayLike, exponential: bool) -> Array:
-    q = normalize(q0)
+    q = normalise(q0)
     if q.shape != (4,):
         raise ValueError(f"q0: expected shape (4,), got {q.shape}")
     omegas = _vec(omegas, "omegas")

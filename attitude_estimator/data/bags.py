@@ -6,15 +6,18 @@ Topics (as written by :mod:`.convert`, documented in ``bags/README.md``):
   the header stamps, ``ros_convention.stamp_to_seconds(sec, nanosec)``, so offline results are
   bit-identical to the live node's.
 * ``/ground_truth/attitude`` — ``geometry_msgs/msg/QuaternionStamped``, sensor → ENU world.
-  Matched to the IMU samples by header stamp: exactly (same nanosecond) for BROAD bags, whose
-  reference shares the IMU clock; for other bags (PX4 EKF2 at its own rate) interpolated by
-  slerp between the two neighbouring reference samples, NaN outside the reference's time span
-  and across reference gaps longer than :data:`MAX_REFERENCE_GAP` s.
+  Matched to the IMU samples by header stamp (:mod:`.reference`): exactly (same nanosecond) for
+  BROAD bags, whose reference shares the IMU clock; for other bags (PX4 EKF2 at its own rate)
+  interpolated by slerp between the two neighbouring reference samples, NaN outside the
+  reference's time span and across reference gaps longer than ``MAX_REFERENCE_GAP`` s. The
+  reference messages themselves are kept too (``reference_stamps_ns``, ``reference_samples``).
 * ``/ground_truth/movement`` — ``std_msgs/msg/Bool`` per IMU sample (BROAD's motion phases),
   matched by bag time = IMU header stamp; absent → ``movement is None``.
 
 ``kind`` is ``"broad"`` if the movement topic is present, else ``"px4"`` if a reference is,
-else ``"imu"``. Every failure is a :class:`BagError` with a one-line message naming the bag.
+else ``"imu"``. The noise variances are the diagonal of the first IMU message's covariances
+(``None`` where unknown: zero or negative). Every failure is a :class:`BagError` (a
+:class:`LoadError`) with a one-line message naming the bag.
 """
 
 from __future__ import annotations
@@ -24,8 +27,16 @@ from pathlib import Path
 
 import numpy as np
 
-from attitude_estimator.data.recording import Recording
-from attitude_estimator.data.ros_convention import quaternion_from_ros, stamp_to_seconds
+from attitude_estimator.data.recording import LoadError, Recording, nominal_rate
+from attitude_estimator.data.reference import interpolate_reference, match_exact
+from attitude_estimator.data.ros_convention import (
+    quaternion_from_ros,
+    stamp_to_nanoseconds,
+    stamp_to_seconds,
+)
+
+SUFFIXES = (".mcap", ".db3")
+METADATA = "metadata.yaml"  # marks a bag folder
 
 IMU_TOPIC = "/imu/data_raw"
 REFERENCE_TOPIC = "/ground_truth/attitude"
@@ -33,20 +44,28 @@ MOVEMENT_TOPIC = "/ground_truth/movement"
 IMU_TYPE = "sensor_msgs/msg/Imu"
 REFERENCE_TYPE = "geometry_msgs/msg/QuaternionStamped"
 MOVEMENT_TYPE = "std_msgs/msg/Bool"
-MAX_REFERENCE_GAP = 1.0  # s: no interpolation across longer reference dropouts
 
 
-class BagError(Exception):
+class BagError(LoadError):
     """A bag cannot be used; ``str(error)`` is one line naming the bag."""
 
 
-def _typestore():
+def is_bag(path: Path) -> bool:
+    """True for a bag folder (holding ``metadata.yaml``) or a single ``.mcap`` / ``.db3`` file."""
+    if path.is_dir():
+        return (path / METADATA).is_file()
+    return path.is_file() and path.suffix.lower() in SUFFIXES
+
+
+def typestore() -> object:
+    """The rosbags type store of ROS 2 Jazzy's message definitions."""
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
 
 
 def _reason(error: BaseException) -> str:
+    """An exception as one line of text."""
     text = " ".join(str(error).split())
     return text or type(error).__name__
 
@@ -63,7 +82,7 @@ class _Bag:
         if not self.path.exists():
             raise BagError(f"{self.path}: no such bag")
         try:
-            self.reader = AnyReader([self.path], default_typestore=_typestore())
+            self.reader = AnyReader([self.path], default_typestore=typestore())
             self.reader.open()
         except Exception as error:  # rosbags raises several types for bad files
             reason = f"corrupt, truncated or not a rosbag2 bag ({_reason(error)})"
@@ -80,6 +99,7 @@ class _Bag:
     def messages(
         self, topics: Iterable[str], start: int | None = None, stop: int | None = None
     ) -> Iterator[tuple[str, str, int, bytes]]:
+        """``(topic, msgtype, bag_time_ns, raw_cdr)`` of ``topics`` in ``[start, stop)``, ns."""
         wanted = set(topics)
         conns = [c for c in self.reader.connections if c.topic in wanted]
         try:
@@ -91,6 +111,7 @@ class _Bag:
             raise BagError(f"{self.path}: corrupt or truncated bag ({_reason(error)})") from None
 
     def decode(self, raw: bytes, msgtype: str) -> object:
+        """The rosbags message object of one raw CDR message."""
         try:
             return self.reader.deserialize(raw, msgtype)
         except Exception as error:
@@ -157,20 +178,20 @@ def imu_topic(topics: dict[str, str], path: str | Path = "") -> str:
     raise BagError(f"{path}: several Imu topics ({', '.join(sorted(imu))}) and no {IMU_TOPIC}")
 
 
-def _stamp_ns(header: object) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+def _variance(covariance: object) -> np.ndarray | None:
+    """(3,) diagonal of a row-major 3×3 covariance; ``None`` if any is ≤ 0 (unknown / no data)."""
+    diagonal = np.asarray(covariance, dtype=np.float64)[[0, 4, 8]]
+    return diagonal if np.all(diagonal > 0.0) else None
 
 
-def load_bag(path: str | Path, require_reference: bool = False) -> Recording:
+def load_bag(path: str | Path) -> Recording:
     """Read a bag's IMU samples, reference attitude and motion phases (see module doc).
 
     Args:
         path: bag folder (with ``metadata.yaml``) or a single ``.mcap`` / ``.db3`` file.
-        require_reference: raise :class:`BagError` if the bag has no reference attitude.
 
     Raises:
-        BagError: missing / corrupt / truncated bag, no IMU topic or no IMU message, no
-            reference although ``require_reference``.
+        BagError: missing / corrupt / truncated bag, no IMU topic or no IMU message.
     """
     path = Path(path)
     with _Bag(path) as bag:
@@ -178,31 +199,34 @@ def load_bag(path: str | Path, require_reference: bool = False) -> Recording:
         imu = imu_topic(topics, path)
         has_ref = topics.get(REFERENCE_TOPIC) == REFERENCE_TYPE
         has_mov = topics.get(MOVEMENT_TOPIC) == MOVEMENT_TYPE
-        if require_reference and not has_ref:
-            raise BagError(f"{path}: no ground truth ({REFERENCE_TOPIC}, {REFERENCE_TYPE})")
         wanted = [imu] + [REFERENCE_TOPIC] * has_ref + [MOVEMENT_TOPIC] * has_mov
         imu_ns, imu_sec, gyro, accel = [], [], [], []
         ref_ns, ref_q, mov = [], [], {}
         frame_id = ""
+        variances = (None, None)
         for topic, msgtype, bag_time, raw in bag.messages(wanted):
             msg = bag.decode(raw, msgtype)
             if topic == imu:
-                imu_ns.append(_stamp_ns(msg.header))
-                imu_sec.append(stamp_to_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec))
+                stamp = msg.header.stamp
+                if not imu_ns:
+                    variances = (_variance(msg.angular_velocity_covariance),
+                                 _variance(msg.linear_acceleration_covariance))
+                imu_ns.append(stamp_to_nanoseconds(stamp.sec, stamp.nanosec))
+                imu_sec.append(stamp_to_seconds(stamp.sec, stamp.nanosec))
                 w, a = msg.angular_velocity, msg.linear_acceleration
                 gyro.append((w.x, w.y, w.z))
                 accel.append((a.x, a.y, a.z))
                 frame_id = frame_id or msg.header.frame_id
             elif topic == REFERENCE_TOPIC:
                 q = msg.quaternion
-                ref_ns.append(_stamp_ns(msg.header))
+                ref_ns.append(stamp_to_nanoseconds(msg.header.stamp.sec, msg.header.stamp.nanosec))
                 ref_q.append(quaternion_from_ros((q.x, q.y, q.z, q.w)))
             else:
                 mov[bag_time] = bool(msg.data)
     if not imu_ns:
         raise BagError(f"{path}: topic {imu} holds no messages")
     stamps_ns = np.asarray(imu_ns, dtype=np.int64)
-    reference = None
+    reference = ref_ns_arr = ref_q_arr = None
     if has_ref:
         ref_ns_arr = np.asarray(ref_ns, dtype=np.int64).reshape(-1)
         ref_q_arr = np.asarray(ref_q, dtype=np.float64).reshape(-1, 4)
@@ -212,8 +236,6 @@ def load_bag(path: str | Path, require_reference: bool = False) -> Recording:
             reference = interpolate_reference(stamps_ns, ref_ns_arr, ref_q_arr)
     movement = np.array([mov.get(int(t), False) for t in stamps_ns]) if has_mov else None
     stamps = np.asarray(imu_sec, dtype=np.float64)
-    dt = np.diff(stamps)
-    dt = dt[dt > 0]
     kind = "broad" if has_mov else "px4" if has_ref else "imu"
     return Recording(
         name=path.stem if path.is_file() else path.name,
@@ -225,57 +247,10 @@ def load_bag(path: str | Path, require_reference: bool = False) -> Recording:
         kind=kind,
         source=str(path),
         frame_id=frame_id or "imu_link",
-        rate_hz=float(1.0 / np.median(dt)) if len(dt) else 0.0,
-        extra={"imu_topic": imu, "stamps_ns": stamps_ns},
+        rate_hz=nominal_rate(stamps),
+        stamps_ns=stamps_ns,
+        reference_stamps_ns=ref_ns_arr,
+        reference_samples=ref_q_arr,
+        gyro_variance=variances[0],
+        accel_variance=variances[1],
     )
-
-
-def match_exact(stamps_ns: np.ndarray, ref_ns: np.ndarray, ref_q: np.ndarray) -> np.ndarray:
-    """(N, 4) reference at exactly the IMU stamps (integer ns); NaN rows where none."""
-    out = np.full((len(stamps_ns), 4), np.nan)
-    if len(ref_ns) == 0:
-        return out
-    order = np.argsort(ref_ns, kind="stable")
-    ref_ns, ref_q = ref_ns[order], ref_q[order]
-    idx = np.clip(np.searchsorted(ref_ns, stamps_ns), 0, len(ref_ns) - 1)
-    hit = ref_ns[idx] == stamps_ns
-    out[hit] = ref_q[idx[hit]]
-    return out
-
-
-def interpolate_reference(
-    stamps_ns: np.ndarray, ref_ns: np.ndarray, ref_q: np.ndarray
-) -> np.ndarray:
-    """(N, 4) reference slerped to the IMU stamps.
-
-    For ``t_i ≤ t < t_{i+1}``: ``q(t) = q_i ⊗ exp(u · log(q_i⁻¹ ⊗ q_{i+1}))`` with
-    ``u = (t − t_i)/(t_{i+1} − t_i)``, the shorter arc (``q_{i+1}`` sign-flipped if needed).
-    NaN outside ``[t_0, t_last]`` and strictly inside gaps ``t_{i+1} − t_i > MAX_REFERENCE_GAP``.
-    """
-    from attitude_estimator.core import quaternion as quat
-
-    out = np.full((len(stamps_ns), 4), np.nan)
-    ok = np.all(np.isfinite(ref_q), axis=1) & (np.linalg.norm(ref_q, axis=1) > 0.5)
-    ref_ns, ref_q = ref_ns[ok], ref_q[ok]
-    if len(ref_ns) == 0:
-        return out
-    order = np.argsort(ref_ns, kind="stable")
-    ref_ns, ref_q = ref_ns[order], quat.normalize(ref_q[order])
-    keep = np.r_[True, np.diff(ref_ns) > 0]
-    ref_ns, ref_q = ref_ns[keep], ref_q[keep]
-    if len(ref_ns) == 1:
-        out[stamps_ns == ref_ns[0]] = ref_q[0]
-        return out
-    inside = (stamps_ns >= ref_ns[0]) & (stamps_ns <= ref_ns[-1])
-    t = stamps_ns[inside]
-    i = np.clip(np.searchsorted(ref_ns, t, side="right") - 1, 0, len(ref_ns) - 2)
-    span = ref_ns[i + 1] - ref_ns[i]
-    u = ((t - ref_ns[i]) / span)[:, None]
-    q0, q1 = ref_q[i], ref_q[i + 1]
-    q1 = np.where((np.sum(q0 * q1, axis=1) < 0)[:, None], -q1, q1)
-    delta = quat.log(quat.multiply(quat.conjugate(q0), q1))
-    q = quat.normalize(quat.multiply(q0, quat.exp(u * delta)))
-    on_sample = (t == ref_ns[i]) | (t == ref_ns[i + 1])
-    q[(span > MAX_REFERENCE_GAP * 1e9) & ~on_sample] = np.nan
-    out[inside] = q
-    return out

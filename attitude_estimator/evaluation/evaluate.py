@@ -5,12 +5,13 @@ Usage::
     python -m attitude_estimator.evaluation.evaluate PATH... [--json FILE] [--estimates DIR]
         [--plot DIR] [--param NAME=VALUE ...] [--compare vqf,fusion,madgwick]
 
-``PATH`` is a BROAD ``.hdf5`` trial, a converted rosbag2 bag, or a folder of them. Each
-recording runs through :func:`attitude_estimator.core.estimator.estimate_batch` (the node's code
-path); the table gives per trial the inclination RMSE over the motion phases (degrees, BROAD's
-6D metric, :mod:`.metrics`) and the mean over trials; for PX4 bags also the RMS roll / pitch
-difference to PX4's EKF2. Estimates in a NED world (``--param world_frame=ned``) are turned
-back to ENU (``r ⊗ q``) before scoring.
+``PATH`` is any file of the loader registry (:mod:`attitude_estimator.data.loaders`: a BROAD
+``.hdf5`` trial, a rosbag2 bag, a PX4 ``.ulg`` log) or a folder of them. Each recording runs
+through :func:`attitude_estimator.core.estimator.estimate_batch` (the node's code path); the
+table gives per trial the inclination RMSE over the motion phases (degrees, BROAD's 6D metric,
+:mod:`.metrics`) and the mean over trials; for PX4 logs and bags also the RMS roll / pitch
+difference to PX4's EKF2. Estimates in another world frame (``--param world_frame=ned``) are
+turned back to ENU (:mod:`attitude_estimator.core.frames`) before scoring.
 
 Outputs:
 
@@ -18,7 +19,9 @@ Outputs:
   "coverage", "kind", "source", ["roll_rms_deg", "pitch_rms_deg", "roll_pitch_rms_deg"],
   ["peers": {peer: {...}}]}}, "mean_inclination_rmse_deg", ["peers_mean_inclination_rmse_deg"],
   "parameters", "throughput_samples_per_s"}`` (NaN → null).
-* ``--estimates DIR``: ``DIR/<trial>.csv``, header ``t,qw,qx,qy,qz``, one row per IMU sample.
+* ``--estimates DIR``: ``DIR/<trial>.csv``, one row per IMU sample in input order
+  (:func:`attitude_estimator.data.estimates_csv.write_estimates`): the estimator's output as
+  is (sensor → its ``world_frame``), NaN before the first estimate.
 * ``--plot DIR``: ``DIR/<trial>_error.png`` (error over time, motion phases shaded) and
   ``DIR/summary.png`` (RMSE per trial, ours vs peers), see :mod:`.plots`.
 * ``--compare``: peers from :mod:`.peers`, scored with the same metric, as extra columns.
@@ -43,8 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
-from attitude_estimator.data.loaders import DatasetError, load
-from attitude_estimator.data.recording import Recording
+from attitude_estimator.data.estimates_csv import write_estimates
+from attitude_estimator.data.loaders import DESCRIPTION, load
+from attitude_estimator.data.recording import LoadError, Recording
 from attitude_estimator.evaluation import metrics
 from attitude_estimator.evaluation.peers import PeerError
 
@@ -68,12 +72,13 @@ class InputError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command-line parser (see module doc)."""
     parser = argparse.ArgumentParser(
         prog="python -m attitude_estimator.evaluation.evaluate",
-        description="Evaluate the attitude estimator on BROAD trials or rosbag2 bags.",
+        description=f"Evaluate the attitude estimator on recordings ({DESCRIPTION}).",
     )
     parser.add_argument("paths", nargs="+", metavar="PATH",
-                        help="BROAD .hdf5 file, rosbag2 bag, or a folder of them")
+                        help=f"a recording ({DESCRIPTION}), or a folder of them")
     parser.add_argument("--json", metavar="FILE", type=Path, help="write the results as JSON")
     parser.add_argument("--estimates", metavar="DIR", type=Path,
                         help="write DIR/<trial>.csv (t,qw,qx,qy,qz) per trial")
@@ -133,6 +138,7 @@ def parse_parameters(pairs: list[str]) -> EstimatorParameters:
 
 
 def parse_peers(text: str) -> list[str]:
+    """``"vqf,fusion"`` → known peer names, in order, without repeats; raises UsageError."""
     from attitude_estimator.evaluation.peers import PEERS
 
     names = [n.strip().lower() for n in text.split(",") if n.strip()]
@@ -159,27 +165,20 @@ class TrialResult:
     peer_scores: dict[str, metrics.TrialMetrics] = dataclasses.field(default_factory=dict)
 
 
-NED_TO_ENU = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
-"""r = (w, x, y, z): maps NED to ENU (and back: r ⊗ r = −1, the same rotation)."""
-
-
 def to_enu(estimate: np.ndarray, world_frame: str) -> np.ndarray:
-    """Sensor → ENU quaternions: unchanged for ``"enu"``, ``r ⊗ q`` for ``"ned"`` (NaN kept)."""
-    if world_frame == "enu":
-        return estimate
-    from attitude_estimator.core import quaternion as quat
+    """(N, 4) sensor → ENU quaternions from the estimator's output in ``world_frame`` (one of
+    :data:`attitude_estimator.core.frames.WORLD_FRAMES`): unchanged for ENU, ``r* ⊗ q``
+    otherwise; NaN rows stay NaN."""
+    from attitude_estimator.core.frames import world_frame as frame
 
-    out = np.full_like(estimate, np.nan)
-    ok = np.all(np.isfinite(estimate), axis=1)
-    out[ok] = quat.multiply(NED_TO_ENU, estimate[ok])
-    return out
+    return frame(world_frame).orientations_to_enu(estimate)
 
 
 def evaluate_recording(
     recording: Recording, parameters: EstimatorParameters, peers: list[str]
 ) -> TrialResult:
     """Run our estimator (timed) and every peer on ``recording`` and score them."""
-    from attitude_estimator.core.estimator import estimate_batch
+    from attitude_estimator.core.batch import estimate_batch
 
     start = time.perf_counter()
     batch = estimate_batch(recording.stamps, recording.gyro, recording.accel, parameters)
@@ -212,6 +211,7 @@ def _unique_names(recordings: list[Recording]) -> None:
 
 
 def _finite_mean(values: list[float]) -> float:
+    """Mean of the finite values (NaN if none)."""
     values = [v for v in values if v is not None and math.isfinite(v)]
     return float(np.mean(values)) if values else float("nan")
 
@@ -303,16 +303,6 @@ def results_json(results: list[TrialResult], peers: list[str], parameters: Estim
     return document
 
 
-def write_estimates(directory: Path, result: TrialResult) -> Path:
-    """``DIR/<trial>.csv``: header ``t,qw,qx,qy,qz``, one row per IMU sample in input order,
-    the estimator's output as is (sensor → its ``world_frame``); NaN before the first estimate."""
-    path = directory / f"{result.recording.name}.csv"
-    table = np.column_stack([result.recording.stamps, result.estimate])
-    np.savetxt(path, table, delimiter=",", header="t,qw,qx,qy,qz", comments="",
-               fmt=["%.9f", "%.10f", "%.10f", "%.10f", "%.10f"])
-    return path
-
-
 def write_plots(directory: Path, results: list[TrialResult], peers: list[str]) -> list[Path]:
     """Per trial the error over time; one summary bar chart (ours vs peers)."""
     from attitude_estimator.evaluation import plots
@@ -342,6 +332,7 @@ def write_plots(directory: Path, results: list[TrialResult], peers: list[str]) -
 
 
 def _prepare_dir(directory: Path | None) -> None:
+    """Create an output folder (if given); raises InputError."""
     if directory is None:
         return
     try:
@@ -351,6 +342,7 @@ def _prepare_dir(directory: Path | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Load, evaluate, print the table and write the requested outputs; returns 0."""
     parameters = parse_parameters(args.param)
     peers = parse_peers(args.compare)
     try:
@@ -383,7 +375,8 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(results, peers, throughput))
     if args.estimates is not None:
         for r in results:
-            write_estimates(args.estimates, r)
+            write_estimates(args.estimates / f"{r.recording.name}.csv", r.recording.stamps,
+                            r.estimate)
     if args.plot is not None:
         write_plots(args.plot, results, peers)
     if args.json is not None:
@@ -405,7 +398,7 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         return 2
-    except (DatasetError, InputError, PeerError) as error:
+    except (LoadError, InputError, PeerError) as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

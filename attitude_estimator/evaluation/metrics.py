@@ -49,7 +49,7 @@ def inclination_error(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray
     ok = _valid_rows(estimate, reference)
     error = np.full(len(estimate), np.nan)
     if ok.any():
-        q_est, q_ref = quat.normalize(estimate[ok]), quat.normalize(reference[ok])
+        q_est, q_ref = quat.normalise(estimate[ok]), quat.normalise(reference[ok])
         e = quat.multiply(q_est, quat.conjugate(q_ref))
         error[ok] = 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
     return error

@@ -36,6 +36,7 @@ class PeerError(Exception):
 
 
 def _require(module: str, peer: str) -> object:
+    """Import ``module`` for ``peer``; PeerError naming the package to install if missing."""
     import importlib
 
     try:

@@ -5,6 +5,8 @@
   stay distinguishable), one line per estimator with its RMSE in the legend, motion phases
   (the scored ``movement`` samples) shaded.
 * :func:`plot_summary`: RMSE per trial and the mean over trials, one bar per estimator.
+* :func:`plot_roll_pitch`: roll and pitch over time of one estimate and the reference
+  (``capture --summarise --plot``).
 """
 
 from __future__ import annotations
@@ -13,11 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data.recording import Recording
+
 ERROR_FLOOR_DEG = 1e-2  # errors below this are drawn at this value on the log axis
-COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
 
-def _pyplot():
+def _pyplot() -> object:
+    """matplotlib.pyplot on the Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -96,7 +102,7 @@ def plot_trial_errors(
     for k, (label, error) in enumerate(errors_deg.items()):
         ax.plot(
             times, np.maximum(moving_rms(error, window), ERROR_FLOOR_DEG),
-            color=COLORS[k % len(COLORS)],
+            color=COLOURS[k % len(COLOURS)],
             linewidth=1.4 if k == 0 else 0.8, alpha=1.0 if k == 0 else 0.8, zorder=3 - k * 0.1,
             label=f"{label}: RMSE {rmse_deg.get(label, float('nan')):.2f}°",
         )
@@ -141,7 +147,7 @@ def plot_summary(path: str | Path, table: dict[str, dict[str, float]]) -> Path:
     for k, label in enumerate(labels):
         widths = np.array([row.get(label, np.nan) for row in values])
         offset = y + 0.4 - height * (k + 0.5)
-        bars = ax.barh(offset, widths, height=height, color=COLORS[k % len(COLORS)], label=label)
+        bars = ax.barh(offset, widths, height=height, color=COLOURS[k % len(COLOURS)], label=label)
         ax.bar_label(bars, labels=[f"{w:.2f}" for w in widths], padding=2, fontsize=7)
     ax.set_yticks(y, rows)
     ax.set_ylim(y[-1] - 0.55, y[0] + 0.55)
@@ -158,5 +164,32 @@ def plot_summary(path: str | Path, table: dict[str, dict[str, float]]) -> Path:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
     path = Path(path)
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_roll_pitch(path: str | Path, recording: Recording, estimate: np.ndarray,
+                    label: str = "attitude_estimator") -> Path:
+    """Write roll and pitch (ZYX Euler, degrees) over time (s since the first sample) of
+    ``estimate`` (N, 4) (w, x, y, z, NaN rows skipped) and of ``recording.reference``."""
+    plt = _pyplot()
+    t = recording.stamps - recording.stamps[0]
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 5))
+    for ax, k, name in zip(axes, (0, 1), ("roll", "pitch"), strict=True):
+        ok = np.all(np.isfinite(estimate), axis=1)
+        ax.plot(t[ok], np.degrees(quat.to_euler(estimate[ok])[k]), label=label)
+        if recording.reference is not None:
+            ref_ok = np.all(np.isfinite(recording.reference), axis=1)
+            ax.plot(t[ref_ok], np.degrees(quat.to_euler(recording.reference[ref_ok])[k]),
+                    "--", label=f"reference ({recording.kind})")
+        ax.set_ylabel(f"{name} [deg]")
+        ax.grid(True)
+    axes[0].legend(loc="upper right")
+    axes[1].set_xlabel("time [s]")
+    axes[0].set_title(f"{recording.name}: live /attitude")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

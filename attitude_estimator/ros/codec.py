@@ -1,6 +1,6 @@
 """Raw CDR encode/decode of ``sensor_msgs/Imu`` and ``geometry_msgs/QuaternionStamped``.
 
-ROS-free (plain :mod:`struct`), so the node can take and publish serialized bytes and skip
+ROS-free (plain :mod:`struct`), so the node can take and publish serialised bytes and skip
 rclpy's Python message conversion, which costs more than the whole filter update.
 
 Wire format (OMG CDR / XCDR1 as produced by rmw_fastrtps and rmw_cyclonedds):
@@ -40,11 +40,11 @@ _STAMP = {"<": struct.Struct("<iII"), ">": struct.Struct(">iII")}  # sec, nanose
 _IMU_BLOCK = {"<": struct.Struct("<37d"), ">": struct.Struct(">37d")}
 # angular_velocity (3), angular_velocity_covariance[0], skip 8 doubles, linear_acceleration (3)
 _IMU_USED = {"<": struct.Struct("<4d64x3d"), ">": struct.Struct(">4d64x3d")}
-_ORIENTATION_BLOCK = struct.Struct("<13d")
+_ORIENTATION_BLOCK = struct.Struct(f"<{ANGULAR_VELOCITY}d")  # orientation + its covariance
 
 
 class CodecError(ValueError):
-    """The bytes are not a well-formed serialized message of the expected type."""
+    """The bytes are not a well-formed serialised message of the expected type."""
 
 
 class ImuSample(NamedTuple):
@@ -168,7 +168,7 @@ _QUATERNION_AFTER_PAD = tuple(struct.Struct(f"<{pad}x4d") for pad in range(8))
 def quaternion_stamped_from_header(
     buf: bytes, header_end: int, x: float, y: float, z: float, w: float
 ) -> bytes:
-    """A serialized ``QuaternionStamped`` whose header is copied byte for byte from the
+    """A serialised ``QuaternionStamped`` whose header is copied byte for byte from the
     little-endian message ``buf`` (any type starting with a ``std_msgs/Header``), followed by
     the quaternion; ``header_end`` as returned by :func:`decode_imu_fast`."""
     pad = -(header_end - _HEADER_OFFSET) % 8
@@ -176,13 +176,18 @@ def quaternion_stamped_from_header(
 
 
 def decode_imu(buf: bytes) -> Imu:
-    """Decode every field of a serialized ``sensor_msgs/Imu``."""
+    """Decode every field of a serialised ``sensor_msgs/Imu``."""
     order = _endianness(buf)
     sec, nanosec, frame_id, data = _header(buf, order)
     if data + 8 * IMU_DOUBLES > len(buf):
         raise CodecError(f"Imu buffer too short: {len(buf)} bytes")
     v = _IMU_BLOCK[order].unpack_from(buf, data)
-    return Imu(sec, nanosec, frame_id, v[0:4], v[4:13], v[13:16], v[16:25], v[25:28], v[28:37])
+    return Imu(sec, nanosec, frame_id, v[ORIENTATION:ORIENTATION_COVARIANCE],
+               v[ORIENTATION_COVARIANCE:ANGULAR_VELOCITY],
+               v[ANGULAR_VELOCITY:ANGULAR_VELOCITY_COVARIANCE],
+               v[ANGULAR_VELOCITY_COVARIANCE:LINEAR_ACCELERATION],
+               v[LINEAR_ACCELERATION:LINEAR_ACCELERATION_COVARIANCE],
+               v[LINEAR_ACCELERATION_COVARIANCE:IMU_DOUBLES])
 
 
 def _string_field(frame_id: str) -> tuple[bytes, int]:
@@ -198,7 +203,7 @@ _quaternion_structs: dict[int, tuple[struct.Struct, int]] = {}
 def encode_quaternion_stamped(
     sec: int, nanosec: int, frame_id: str, x: float, y: float, z: float, w: float
 ) -> bytes:
-    """Serialize a ``geometry_msgs/QuaternionStamped`` (little-endian CDR)."""
+    """Serialise a ``geometry_msgs/QuaternionStamped`` (little-endian CDR)."""
     raw, pad = _string_field(frame_id)
     key = len(raw)
     entry = _quaternion_structs.get(key)
@@ -209,7 +214,7 @@ def encode_quaternion_stamped(
 
 
 def encode_imu(msg: Imu) -> bytes:
-    """Serialize a ``sensor_msgs/Imu`` (little-endian CDR) from an :class:`Imu` tuple."""
+    """Serialise a ``sensor_msgs/Imu`` (little-endian CDR) from an :class:`Imu` tuple."""
     raw, pad = _string_field(msg.frame_id)
     head = struct.pack(f"<4siII{len(raw) + 1}s{pad}x", ENCAPSULATION_LE, msg.sec, msg.nanosec,
                        len(raw) + 1, raw)
@@ -229,9 +234,9 @@ def with_orientation(
     xyzw: tuple[float, float, float, float],
     covariance: tuple[float, ...],
 ) -> bytes:
-    """A copy of the serialized little-endian Imu ``buf`` with orientation and its covariance
+    """A copy of the serialised little-endian Imu ``buf`` with orientation and its covariance
     replaced (the first 13 doubles at ``data_offset``); everything else byte-identical."""
     if buf[1] != 1:
         raise CodecError("with_orientation needs a little-endian buffer")
-    end = data_offset + 8 * 13
+    end = data_offset + 8 * ANGULAR_VELOCITY  # orientation and its covariance: 13 doubles
     return buf[:data_offset] + _ORIENTATION_BLOCK.pack(*xyzw, *covariance) + buf[end:]

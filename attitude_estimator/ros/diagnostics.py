@@ -15,7 +15,7 @@ Two ``diagnostic_msgs/DiagnosticStatus`` entries, both with ``hardware_id`` = th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -25,26 +25,24 @@ OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 
 
-
 @dataclass
 class DiagnosticsSnapshot:
     """What the status reports; filled by the node once per diagnostics period."""
 
     frame_id: str
-    counts: dict[str, int]
-    input_rate_hz: float
+    counts: dict[str, int]  # cumulative, keys as AttitudeEstimatorNode.counts
+    input_rate_hz: float  # Hz, messages received in the last period / its length
     received_in_period: int
     rejected_in_period: int
-    seconds_since_input: float | None  # None: nothing received yet
-    stale_input_timeout: float
+    seconds_since_input: float | None  # s; None: nothing received yet
+    stale_input_timeout: float  # s
     initialised: bool
     use_ekf: bool
     gating_active: bool
     at_rest: bool
-    gyro_bias: tuple[float, float, float]
-    std_dev_deg: tuple[float, float, float]
-    roll_pitch_yaw_deg: tuple[float, float, float]
-    extra: dict[str, str] = field(default_factory=dict)
+    gyro_bias: tuple[float, float, float]  # rad/s
+    std_dev_deg: tuple[float, float, float]  # degrees, about the world x, y, z axes
+    roll_pitch_yaw_deg: tuple[float, float, float]  # degrees
 
 
 def _kv(key: str, value: object) -> KeyValue:
@@ -80,7 +78,6 @@ def input_status(s: DiagnosticsSnapshot) -> DiagnosticStatus:
         _kv("seconds since last input",
             "never" if s.seconds_since_input is None else f"{s.seconds_since_input:.3f}"),
     ]
-    values += [_kv(k, v) for k, v in s.extra.items()]
     return DiagnosticStatus(level=level, name="attitude_estimator: IMU input", message=message,
                             hardware_id=s.frame_id, values=values)
 

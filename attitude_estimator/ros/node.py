@@ -3,7 +3,7 @@
 Topics (relative, remappable):
 
 * in ``imu/data_raw`` (``sensor_msgs/Imu``): sensor-data QoS (best effort, keep last
-  ``qos_depth``), taken as raw CDR bytes and decoded by :mod:`.ros_codec`;
+  ``qos_depth``), taken as raw CDR bytes and decoded by :mod:`.codec`;
 * out ``attitude`` (``geometry_msgs/QuaternionStamped``, reliable): the filter's orientation
   sensor → world, ``header.stamp`` = the input's stamp, ``frame_id`` = the input's unless the
   ``frame_id`` parameter is set;
@@ -13,17 +13,22 @@ Topics (relative, remappable):
   see :mod:`.diagnostics`.
 
 Time: ``dt`` comes from header stamps only (:func:`.ros_convention.stamp_to_seconds`); the
-core's :class:`~.estimator.Outcome` handles stale, backward, zero and gapped stamps. Bad input
+core handles stale, backward, zero and gapped stamps (:class:`~.outcome.Outcome`). Bad input
 (non-finite values, zero or > ``max_accel`` acceleration, > ``max_rate`` rates,
 ``angular_velocity_covariance[0] == -1`` i.e. no gyro, undecodable bytes) is dropped, counted
 and warned about (at most once per reason every 5 s). Nothing but a finite unit quaternion is
 ever published.
 
 Two ways to run it, with identical outputs (tested): add the node to any rclpy executor (the
-subscription callback processes one message per call), or use :class:`FastLoop` as
-:func:`main` does: it waits on the IMU subscription alone, drains every queued message per
-wake-up, and every ``executor_period`` polls the node's other entities (diagnostics timer,
-parameter services, QoS events), running the executor only when one of them is ready.
+subscription callback processes one message per call), or run it with
+:class:`~.fast_loop.FastLoop` as :func:`main` does: it waits on every subscription of the
+node, takes the raw ones listed in :attr:`AttitudeEstimatorNode.raw_handlers` directly
+(every queued message per wake-up) and every ``executor_period`` polls the timers, parameter
+services and QoS events, running the executor only when one of them is ready.
+
+The diagnostics timer runs on the steady clock, so ``/diagnostics`` keep coming with
+``use_sim_time`` whether or not ``/clock`` is published; their header stamp is the node
+clock's now (simulated time then).
 """
 
 from __future__ import annotations
@@ -33,24 +38,21 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
-from rclpy.guard_condition import GuardCondition
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.signals import (
-    SignalHandlerGuardCondition,
-    SignalHandlerOptions,
-    get_current_signal_handlers_options,
-)
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu
 
 from attitude_estimator.core import quaternion as quat
@@ -74,6 +76,7 @@ from attitude_estimator.ros.diagnostics import (
     diagnostics_array,
     std_dev_deg,
 )
+from attitude_estimator.ros.fast_loop import FastLoop
 from attitude_estimator.ros.node_parameters import (
     estimator_field_names,
     parameter_declarations,
@@ -86,7 +89,9 @@ WARN_INTERVAL = 5.0
 UNIT_TOLERANCE = 1e-6
 """|‖q‖² − 1| above this (or any non-finite component) → the estimate is not published."""
 
-_NODE_COUNTS = ("received", "published", "invalid_output", "no_gyro", "malformed")
+_NO_GYRO, _MALFORMED = Outcome.NO_GYRO.value, Outcome.MALFORMED.value
+_NODE_COUNTS = ("received", "published", "invalid_output", _NO_GYRO, _MALFORMED)
+"""Counters of the node itself (the estimator counts the core's outcomes)."""
 
 
 class AttitudeEstimatorNode(Node):
@@ -105,22 +110,26 @@ class AttitudeEstimatorNode(Node):
             raise
 
     def _setup(self) -> None:
+        # parameters, and the estimator built from them
         for name, default, descriptor in parameter_declarations():
             self.declare_parameter(name, default, descriptor)
         self._estimator_fields = frozenset(estimator_field_names())
         self.estimator = AttitudeEstimator(
             EstimatorParameters(**{n: self._value(n) for n in self._estimator_fields}))
-        self._node_counts = dict.fromkeys(_NODE_COUNTS, 0)
-        self._frame_override = self._value("frame_id")
-        self._decimation = self._value("publish_decimation")
+        self._frame_override: str = self._value("frame_id")
+        self._decimation: int = self._value("publish_decimation")
         self._since_publish = self._decimation - 1  # publish the very first estimate
-        self._stale_timeout = self._value("stale_input_timeout")
-        self._last_stamp: float | None = None
-        self._last_arrival: float | None = None
+        self._stale_timeout: float = self._value("stale_input_timeout")  # s
+
+        # per-message state
+        self._node_counts = dict.fromkeys(_NODE_COUNTS, 0)
+        self._last_stamp: float | None = None  # s, header stamp of the last accepted sample
+        self._last_arrival: float | None = None  # s, time.monotonic() of the last message
         self._last_buf = b""  # last decodable input (frame_id for diagnostics)
-        self._warned_at: dict[str, float] = {}
+        self._warned_at: dict[str, float] = {}  # s, time.monotonic() of the last warning
         self._suppressed: dict[str, int] = {}
 
+        # input (raw: decoded by the codec, no rclpy message objects) and outputs
         qos = QoSProfile(
             history=qos_profile_sensor_data.history,
             depth=self._value("qos_depth"),
@@ -128,20 +137,26 @@ class AttitudeEstimatorNode(Node):
                          "reliable" else ReliabilityPolicy.BEST_EFFORT),
             durability=qos_profile_sensor_data.durability,
         )
+        self._raw_handlers: dict[Subscription, Callable[[bytes], None]] = {}
+        self.subscription = self._create_raw_subscription(
+            Imu, "imu/data_raw", self.process_imu_bytes, qos)
         self._output_qos = QoSProfile(depth=self._value("attitude_qos_depth"),
                                       reliability=ReliabilityPolicy.RELIABLE)
-        self.subscription = self.create_subscription(
-            Imu, "imu/data_raw", self.process_imu_bytes, qos, raw=True)
         self.attitude_publisher = self.create_publisher(
             QuaternionStamped, "attitude", self._output_qos)
         self.imu_publisher = None
         if self._value("publish_imu"):
             self.imu_publisher = self.create_publisher(Imu, "imu/data", self._output_qos)
+
+        # diagnostics on the steady clock: with use_sim_time the ROS clock stands still
+        # until /clock arrives
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_received = 0
         self._diag_rejected = 0
-        self._diag_time = time.monotonic()
-        self.create_timer(self._value("diagnostics_period"), self.publish_diagnostics)
+        self._diag_time = time.monotonic()  # s
+        self.create_timer(self._value("diagnostics_period"), self.publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
         self.add_on_set_parameters_callback(self._on_set_parameters)
         p = self.estimator.params
         self.get_logger().info(
@@ -150,9 +165,23 @@ class AttitudeEstimatorNode(Node):
             f"{self.attitude_publisher.topic_name}, EKF {'on' if p.use_ekf else 'off'}, "
             f"world {p.world_frame.upper()}")
 
+    def _create_raw_subscription(self, msg_type: type, topic: str,
+                                 handler: Callable[[bytes], None],
+                                 qos: QoSProfile) -> Subscription:
+        """A subscription delivering serialised messages to ``handler`` (its callback), listed
+        in :attr:`raw_handlers` so that :class:`~.fast_loop.FastLoop` takes it directly."""
+        subscription = self.create_subscription(msg_type, topic, handler, qos, raw=True)
+        self._raw_handlers[subscription] = handler
+        return subscription
+
+    @property
+    def raw_handlers(self) -> Mapping[Subscription, Callable[[bytes], None]]:
+        """Raw subscription → the handler of its serialised messages (one entry per input)."""
+        return self._raw_handlers
+
     # ------------------------------------------------------------------ per message
     def process_imu_bytes(self, buf: bytes) -> None:
-        """Handle one serialized ``sensor_msgs/Imu``: decode, filter, publish (the hot path)."""
+        """Handle one serialised ``sensor_msgs/Imu``: decode, filter, publish (the hot path)."""
         counts = self._node_counts
         counts["received"] += 1
         self._last_arrival = time.monotonic()
@@ -162,13 +191,13 @@ class AttitudeEstimatorNode(Node):
             try:
                 s = decode_imu_sample(buf)
             except CodecError as error:
-                self._reject("malformed", f"undecodable Imu message dropped: {error}")
+                self._reject(_MALFORMED, f"undecodable Imu message dropped: {error}")
                 return
             sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az = s[:2] + s[3:10]
             header_end = 0  # header bytes not reusable
         self._last_buf = buf
         if gyro_cov0 == -1.0:
-            self._reject("no_gyro", "Imu without angular velocity (covariance[0] == -1) "
+            self._reject(_NO_GYRO, "Imu without angular velocity (covariance[0] == -1) "
                          "dropped: this estimator needs a gyro")
             return
         stamp = stamp_to_seconds(sec, nanosec)
@@ -203,6 +232,8 @@ class AttitudeEstimatorNode(Node):
             self._publish_imu(buf, (x, y, z, w))
 
     def _publish_imu(self, buf: bytes, xyzw: tuple[float, float, float, float]) -> None:
+        """``imu/data``: the input ``buf`` with orientation ``xyzw`` and the estimator's
+        world-frame attitude covariance (rad², row-major; ``-1`` first if not finite)."""
         cov = self.estimator.covariance()
         covariance = tuple(float(v) for v in cov.reshape(9))
         if not all(math.isfinite(v) for v in covariance):
@@ -216,57 +247,12 @@ class AttitudeEstimatorNode(Node):
                                           orientation_covariance=covariance))
         self.imu_publisher.publish(out)
 
-    def _reject(self, reason: str, text: str) -> None:
-        if reason in self._node_counts:
-            self._node_counts[reason] += 1
-        self._warn(reason, text)
-
-    def _warn(self, key: str, text: str) -> None:
-        """Log ``text`` at most once per ``key`` every :data:`WARN_INTERVAL` s (cheap when not)."""
-        now = time.monotonic()
-        last = self._warned_at.get(key)
-        if last is not None and now - last < WARN_INTERVAL:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
-            return
-        self._warned_at[key] = now
-        more = self._suppressed.pop(key, 0)
-        suffix = f" ({more} more since the last warning)" if more else ""
-        self.get_logger().warn(text + suffix)
-
-    def _log_reinitialisation(self, outcome: Outcome, stamp: float) -> None:
-        last = self._last_stamp
-        if outcome is Outcome.RESET:
-            text = (f"time jumped back {last - stamp:.3f} s (stamp {stamp:.6f} s): "
-                    "filter reset and re-initialised from the accelerometer"
-                    if last is not None else f"filter reset at stamp {stamp:.6f} s")
-        elif outcome is Outcome.GAP:
-            gap = stamp - last if last is not None else float("nan")
-            text = (f"gap of {gap:.3f} s in IMU stamps (> max_dt): filter re-initialised "
-                    f"from the accelerometer at stamp {stamp:.6f} s")
-        else:
-            text = f"filter initialised from the accelerometer at stamp {stamp:.6f} s"
-        key = "reinit:" + outcome.value
-        now = time.monotonic()
-        if now - self._warned_at.get(key, -math.inf) >= 1.0:
-            self._warned_at[key] = now
-            self.get_logger().info(text)
-
-    # ------------------------------------------------------------------ state for others
-    @property
-    def counts(self) -> dict[str, int]:
-        """Outcome counts of the estimator plus the node's own (received, published, ...)."""
-        merged = {reason: 0 for reason in REJECTION_REASONS}
-        merged.update({o.value: 0 for o in Outcome})
-        merged.update(self.estimator.counts)
-        merged.update(self._node_counts)
-        merged["rejected"] = sum(merged[r] for r in REJECTION_REASONS)
-        return merged
-
-    def _last_frame_id(self) -> str:
-        try:
-            return frame_id_of(self._last_buf)
-        except CodecError:
-            return ""
+    # ------------------------------------------------------------------ diagnostics
+    def publish_diagnostics(self) -> None:
+        """Publish the /diagnostics array stamped with the node clock (timer callback)."""
+        snapshot = self.diagnostics_snapshot()
+        self._diagnostics_publisher.publish(
+            diagnostics_array(snapshot, self.get_clock().now().to_msg()))
 
     def diagnostics_snapshot(self) -> DiagnosticsSnapshot:
         """Current values for /diagnostics; resets the per-period rate counters."""
@@ -293,13 +279,28 @@ class AttitudeEstimatorNode(Node):
             roll_pitch_yaw_deg=(math.degrees(roll), math.degrees(pitch), math.degrees(yaw)),
         )
 
-    def publish_diagnostics(self) -> None:
-        """Publish the /diagnostics array (timer callback)."""
-        snapshot = self.diagnostics_snapshot()
-        self._diagnostics_publisher.publish(
-            diagnostics_array(snapshot, self.get_clock().now().to_msg()))
+    @property
+    def counts(self) -> dict[str, int]:
+        """Outcome counts of the estimator plus the node's own (received, published, ...)."""
+        merged = {reason: 0 for reason in REJECTION_REASONS}
+        merged.update({o.value: 0 for o in Outcome})
+        merged.update(self.estimator.counts)
+        merged.update(self._node_counts)
+        merged["rejected"] = sum(merged[r] for r in REJECTION_REASONS)
+        return merged
+
+    def _last_frame_id(self) -> str:
+        try:
+            return frame_id_of(self._last_buf)
+        except CodecError:
+            return ""
 
     # ------------------------------------------------------------------ parameters
+    @property
+    def estimator_parameters(self) -> EstimatorParameters:
+        """The estimator's current (validated) parameters."""
+        return self.estimator.params
+
     def _value(self, name: str) -> Any:
         return self.get_parameter(name).value
 
@@ -337,12 +338,9 @@ class AttitudeEstimatorNode(Node):
         self.get_logger().info(
             f"estimator parameters changed ({', '.join(sorted(changed)) or 'none'}); state kept")
 
-    @property
-    def estimator_parameters(self) -> EstimatorParameters:
-        """The estimator's current (validated) parameters."""
-        return self.estimator.params
-
     def _apply_node_parameter(self, name: str, value: Any) -> None:
+        """Apply a validated change of a node parameter (read-only ones never get here;
+        ``use_sim_time`` is rclpy's TimeSource's)."""
         if name == "frame_id":
             self._frame_override = value
         elif name == "publish_decimation":
@@ -357,146 +355,47 @@ class AttitudeEstimatorNode(Node):
                 publisher, self.imu_publisher = self.imu_publisher, None
                 self.destroy_publisher(publisher)
 
+    # ------------------------------------------------------------------ logging
+    def _reject(self, reason: str, text: str) -> None:
+        """Count a rejection the node itself detected (the core counts its own) and warn."""
+        if reason in self._node_counts:
+            self._node_counts[reason] += 1
+        self._warn(reason, text)
 
-class FastLoop:
-    """A cheaper main loop than ``rclpy.spin`` for one :class:`AttitudeEstimatorNode`.
+    def _warn(self, key: str, text: str) -> None:
+        """Log ``text`` at most once per ``key`` every :data:`WARN_INTERVAL` s (cheap when not)."""
+        now = time.monotonic()
+        last = self._warned_at.get(key)
+        if last is not None and now - last < WARN_INTERVAL:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._warned_at[key] = now
+        more = self._suppressed.pop(key, 0)
+        suffix = f" ({more} more since the last warning)" if more else ""
+        self.get_logger().warn(text + suffix)
 
-    The loop blocks on a small wait set, reused across wake-ups, holding only the IMU
-    subscription and a SIGINT/SIGTERM guard condition. After each wake-up every queued IMU
-    message is taken (``take_message`` until empty) and handed to
-    :meth:`AttitudeEstimatorNode.process_imu_bytes` — the function the subscription callback
-    calls, so outputs are identical to the plain path.
-
-    Everything else (diagnostics timer, parameter services, clients, QoS events) is polled
-    every ``period`` seconds with a zero-timeout wait on a second wait set; only when one of
-    them is ready does ``executor.spin_once(timeout_sec=0)`` run (the full executor costs
-    ~0.5 ms per call, the poll ~10 µs). The executor may then also take an IMU message through
-    the normal callback: same function, same order. Trade-off (``executor_period``): timers
-    and parameter requests are served up to ``period`` late; a smaller period costs more idle
-    CPU. IMU messages are processed as soon as they arrive, unless ``min_wake_interval`` > 0:
-    then the loop sleeps after each wake-up so messages arrive in batches (less CPU per message
-    at high rates, up to that much added latency).
-    """
-
-    def __init__(self, node: AttitudeEstimatorNode, executor: Executor,
-                 period: float | None = None, min_wake_interval: float | None = None) -> None:
-        self._node = node
-        self._executor = executor
-        self._context = node.context
-        if period is None:
-            period = node.get_parameter("executor_period").value
-        if min_wake_interval is None:
-            min_wake_interval = node.get_parameter("min_wake_interval").value
-        self._period_ns = int(period * 1e9)
-        self._min_wake_interval = min_wake_interval
-        # wakes the wait when rclpy's own SIGINT/SIGTERM handlers are installed (main() uses
-        # its own handlers and request_stop instead)
-        self._signal_guard = None
-        if get_current_signal_handlers_options() != SignalHandlerOptions.NO:
-            self._signal_guard = SignalHandlerGuardCondition(self._context)
-        self._stop_guard = GuardCondition(None, None, self._context)
-        self._stop_requested = False
-        self._guard_handles = [g.handle for g in (self._signal_guard, self._stop_guard)
-                               if g is not None]
-        self._wait_set = _rclpy.WaitSet(1, len(self._guard_handles), 0, 0, 0, 0,
-                                        self._context.handle)
-        self._next_poll_ns = 0
-        self._poll_set = None
-        self._refresh_entities()
-
-    def _refresh_entities(self) -> None:
-        """(Re)collect the node's other entities; a new poll wait set if their number changed."""
-        node = self._node
-        self._timers = [t.handle for t in node.timers]
-        self._services = [s.handle for s in node.services]
-        self._clients = [c.handle for c in node.clients]
-        self._guards = [g.handle for g in node.guards]
-        self._waitables = list(node.waitables)
-        events = sum(w.get_num_entities().num_events for w in self._waitables)
-        sizes = (0, len(self._guards), len(self._timers), len(self._clients),
-                 len(self._services), events)
-        if self._poll_set is None or sizes != self._sizes:
-            self._sizes = sizes
-            self._poll_set = _rclpy.WaitSet(*sizes, self._context.handle)
-
-    def _executor_work_ready(self) -> bool:
-        """Zero-timeout wait on timers, services, clients, guards and waitables."""
-        ws = self._poll_set
-        ws.clear_entities()
-        for handle in self._guards:
-            ws.add_guard_condition(handle)
-        for handle in self._timers:
-            ws.add_timer(handle)
-        for handle in self._services:
-            ws.add_service(handle)
-        for handle in self._clients:
-            ws.add_client(handle)
-        for waitable in self._waitables:
-            waitable.add_to_wait_set(ws)
-        ws.wait(0)
-        return bool(ws.get_ready_entities("timer") or ws.get_ready_entities("service")
-                    or ws.get_ready_entities("client")
-                    or ws.get_ready_entities("guard_condition")
-                    or any(w.is_ready(ws) for w in self._waitables))
-
-    def spin_once(self, timeout_sec: float) -> int:
-        """Wait ≤ ``timeout_sec`` for IMU messages, process every queued one, poll the rest
-        when due. Returns the number of IMU messages taken directly."""
-        sub = self._node.subscription
-        ws = self._wait_set
-        taken = 0
-        sub_handle = sub.handle
-        with sub_handle:  # the guard conditions are ours: alive until destroy()
-            ws.clear_entities()
-            ws.add_subscription(sub_handle)
-            for handle in self._guard_handles:
-                ws.add_guard_condition(handle)
-            ws.wait(int(timeout_sec * 1e9))
-            take = sub_handle.take_message
-            msg_type = sub.msg_type
-            process = self._node.process_imu_bytes
-            while (message := take(msg_type, True)) is not None:
-                process(message[0])
-                taken += 1
-        if self._stop_requested or not self._context.ok():
-            return taken
-        now = time.monotonic_ns()
-        if now >= self._next_poll_ns:
-            self._next_poll_ns = now + self._period_ns
-            for _ in range(16):  # bounded: a steady IMU stream must not starve
-                if not self._executor_work_ready():
-                    break
-                self._executor.spin_once(timeout_sec=0)
-                self._refresh_entities()
-        return taken
-
-    def request_stop(self) -> None:
-        """Make :meth:`spin` return (safe from a signal handler or another thread)."""
-        self._stop_requested = True
-        self._stop_guard.trigger()
-
-    def spin(self) -> None:
-        """Run until :meth:`request_stop` or the context shuts down."""
-        interval = self._min_wake_interval
-        while not self._stop_requested and self._context.ok():
-            woke = time.monotonic()
-            wait_ns = max(self._next_poll_ns - time.monotonic_ns(), 0)
-            if self.spin_once(wait_ns * 1e-9) and interval > 0.0:
-                time.sleep(max(woke + interval - time.monotonic(), 0.0))  # batch the next ones
-
-    def destroy(self) -> None:
-        """Release the wait sets and the signal guard condition (before the node/context)."""
-        self._wait_set = self._poll_set = None
-        self._timers, self._services, self._clients, self._guards = [], [], [], []
-        self._waitables = []
-        self._guard_handles = []
-        self._stop_guard.destroy()
-        if self._signal_guard is not None:
-            self._signal_guard.destroy()
+    def _log_reinitialisation(self, outcome: Outcome, stamp: float) -> None:
+        """Info log of a (re-)initialisation at ``stamp`` (s), at most once a second per kind."""
+        last = self._last_stamp
+        if outcome is Outcome.RESET:
+            text = (f"time jumped back {last - stamp:.3f} s (stamp {stamp:.6f} s): "
+                    "filter reset and re-initialised from the accelerometer"
+                    if last is not None else f"filter reset at stamp {stamp:.6f} s")
+        elif outcome is Outcome.GAP:
+            gap = stamp - last if last is not None else float("nan")
+            text = (f"gap of {gap:.3f} s in IMU stamps (> max_dt): filter re-initialised "
+                    f"from the accelerometer at stamp {stamp:.6f} s")
+        else:
+            text = f"filter initialised from the accelerometer at stamp {stamp:.6f} s"
+        key = "reinit:" + outcome.value
+        now = time.monotonic()
+        if now - self._warned_at.get(key, -math.inf) >= 1.0:
+            self._warned_at[key] = now
+            self.get_logger().info(text)
 
 
 def main(args: list[str] | None = None) -> None:
-    """Console script ``attitude_estimator``: run the node with :class:`FastLoop`.
+    """Console script ``attitude_estimator``: run the node with :class:`~.fast_loop.FastLoop`.
 
     SIGINT and SIGTERM stop the loop (within ``executor_period``), then the node is destroyed
     and rclpy shut down, all on this thread, exit status 0. The handlers are ours, not

@@ -55,10 +55,10 @@ NODE_PARAMETERS: tuple[NodeParameter, ...] = (
     NodeParameter("attitude_qos_depth", 500, "History depth of the attitude and imu/data "
                   "publishers (reliable, keep last)", "", 1, 100000, read_only=True),
     NodeParameter("executor_period", 0.05, "Fast loop of main() only: how often timers "
-                  "(diagnostics), parameter services and QoS events are polled between IMU "
-                  "messages. Smaller = quicker parameter/diagnostic response, more idle CPU; "
-                  "IMU messages are always processed on arrival", "s", 0.001, 1.0,
-                  read_only=True),
+                  "(diagnostics), parameter services and QoS events are polled. Smaller = "
+                  "quicker parameter/diagnostic response, more idle CPU; subscriptions "
+                  "(imu/data_raw, /clock with use_sim_time) are waited on and served on "
+                  "arrival", "s", 0.001, 1.0, read_only=True),
     NodeParameter("min_wake_interval", 0.0, "Fast loop of main() only: minimum time between "
                   "wake-ups. > 0 batches IMU messages (less CPU per message at high rates) and "
                   "adds up to this much latency; 0 = process every message on arrival", "s",

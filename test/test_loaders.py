@@ -1,7 +1,9 @@
-"""Loading BROAD .hdf5 trials and bags through datasets.load, and its errors."""
+"""The loader registry (data.loaders): BROAD .hdf5 trials, bags and PX4 logs through one
+load, folders of them, and its errors."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import h5py
@@ -9,11 +11,13 @@ import numpy as np
 import pytest
 from conftest import DATASETS
 
-from attitude_estimator.data import loaders as datasets
-from attitude_estimator.data.loaders import DatasetError
+from attitude_estimator.data import loaders
+from attitude_estimator.data.recording import LoadError
 
 BROAD = DATASETS / "broad"
 TRIAL = BROAD / "02_undisturbed_slow_rotation_B.hdf5"
+PX4_LOG = DATASETS / "px4" / "sample_log_small.ulg"
+BAGS = Path(__file__).resolve().parents[1] / "bags"
 RATE = 285.7142857142857
 
 
@@ -36,7 +40,7 @@ def write_trial(path: Path, n: int = 20, drop: str | None = None) -> dict[str, n
 
 def test_synthetic_trial_is_read_exactly(tmp_path: Path) -> None:
     data = write_trial(tmp_path / "05_my_trial.hdf5")
-    (rec,) = datasets.load(tmp_path / "05_my_trial.hdf5")
+    (rec,) = loaders.load(tmp_path / "05_my_trial.hdf5")
     assert rec.name == "05_my_trial" and rec.kind == "broad" and rec.rate_hz == 200.0
     np.testing.assert_array_equal(rec.stamps, np.arange(20) / 200.0)
     np.testing.assert_array_equal(rec.gyro, data["imu_gyr"])
@@ -44,10 +48,13 @@ def test_synthetic_trial_is_read_exactly(tmp_path: Path) -> None:
     np.testing.assert_array_equal(rec.reference, data["opt_quat"])  # NaN rows kept
     assert rec.movement.dtype == bool
     np.testing.assert_array_equal(rec.movement, data["movement"])
+    assert rec.stamps_ns is None and rec.reference_stamps_ns is None  # float times only
+    np.testing.assert_array_equal(rec.gyro_variance, [3e-6] * 3)  # the BROAD IMU's
+    np.testing.assert_array_equal(rec.accel_variance, [3e-3] * 3)
 
 
 def test_real_broad_trial() -> None:
-    (rec,) = datasets.load(TRIAL)
+    (rec,) = loaders.load(TRIAL)
     assert rec.name == TRIAL.stem and rec.kind == "broad"
     assert rec.rate_hz == pytest.approx(RATE)
     assert len(rec) == 53240 and rec.reference.shape == (53240, 4)
@@ -58,26 +65,28 @@ def test_real_broad_trial() -> None:
 
 
 def test_folder_loads_all_trials_sorted() -> None:
-    recs = datasets.load(BROAD)
+    recs = loaders.load(BROAD)
     names = [r.name for r in recs]
     assert len(recs) == 12 and names == sorted(names)
     assert all(r.kind == "broad" for r in recs)
 
 
-def test_folder_mixes_bags_and_trials(tmp_path: Path) -> None:
+def test_folder_mixes_bags_trials_and_logs(tmp_path: Path) -> None:
     from attitude_estimator.data import convert
 
     write_trial(tmp_path / "a_trial.hdf5")
-    convert.convert("broad", TRIAL, tmp_path / "b_bag", start=40.0, duration=2.0)
+    convert.convert(TRIAL, tmp_path / "b_bag", start=40.0, duration=2.0)
+    shutil.copy(PX4_LOG, tmp_path / "c_log.ulg")
     (tmp_path / "notes.txt").write_text("ignored")
-    recs = datasets.load(tmp_path)
-    assert [r.name for r in recs] == ["a_trial", "b_bag"]
+    recs = loaders.load(tmp_path)
+    assert [(r.name, r.kind) for r in recs] == [
+        ("a_trial", "broad"), ("b_bag", "broad"), ("c_log", "px4")]
     bag = recs[1]
     assert bag.kind == "broad" and 560 <= len(bag) <= 580
-    (direct,) = datasets.load(tmp_path / "b_bag")
+    (direct,) = loaders.load(tmp_path / "b_bag")
     np.testing.assert_array_equal(direct.gyro, bag.gyro)
     # the bag holds the same samples as the trial (clip from 40 s)
-    (trial,) = datasets.load(TRIAL)
+    (trial,) = loaders.load(TRIAL)
     first = round(40.0 * RATE)
     k = int(np.argmin(np.abs(np.linalg.norm(trial.gyro[first - 5:first + 5] - bag.gyro[0],
                                             axis=1)))) + first - 5
@@ -88,33 +97,33 @@ def test_bag_errors_become_dataset_errors(tmp_path: Path) -> None:
     bag = tmp_path / "broken_bag"
     bag.mkdir()
     (bag / "metadata.yaml").write_text("not: a rosbag2 metadata file\n")
-    with pytest.raises(DatasetError) as info:
-        datasets.load(bag)
+    with pytest.raises(LoadError) as info:
+        loaders.load(bag)
     assert "broken_bag" in str(info.value) and "\n" not in str(info.value)
     (tmp_path / "x.mcap").write_bytes(b"\x00garbage" * 10)
-    with pytest.raises(DatasetError) as info:
-        datasets.load(tmp_path / "x.mcap")
+    with pytest.raises(LoadError) as info:
+        loaders.load(tmp_path / "x.mcap")
     assert "x.mcap" in str(info.value) and "\n" not in str(info.value)
 
 
 def test_missing_path() -> None:
-    with pytest.raises(DatasetError, match="no such file"):
-        datasets.load("/nonexistent/trial.hdf5")
+    with pytest.raises(LoadError, match="no such file"):
+        loaders.load("/nonexistent/trial.hdf5")
 
 
 def test_corrupt_file(tmp_path: Path) -> None:
     path = tmp_path / "garbage.hdf5"
     path.write_bytes(np.random.default_rng(0).bytes(4096))
-    with pytest.raises(DatasetError) as info:
-        datasets.load(path)
+    with pytest.raises(LoadError) as info:
+        loaders.load(path)
     assert "garbage.hdf5" in str(info.value) and "\n" not in str(info.value)
 
 
 @pytest.mark.parametrize("drop", ["imu_gyr", "opt_quat", "movement"])
 def test_missing_dataset_is_named(tmp_path: Path, drop: str) -> None:
     write_trial(tmp_path / "t.hdf5", drop=drop)
-    with pytest.raises(DatasetError, match=drop):
-        datasets.load(tmp_path / "t.hdf5")
+    with pytest.raises(LoadError, match=drop):
+        loaders.load(tmp_path / "t.hdf5")
 
 
 def test_inconsistent_lengths(tmp_path: Path) -> None:
@@ -123,13 +132,30 @@ def test_inconsistent_lengths(tmp_path: Path) -> None:
     with h5py.File(path, "a") as f:
         del f["movement"]
         f["movement"] = np.zeros(5, dtype=bool)
-    with pytest.raises(DatasetError, match="movement"):
-        datasets.load(path)
+    with pytest.raises(LoadError, match="movement"):
+        loaders.load(path)
 
 
 def test_empty_folder_and_unknown_file(tmp_path: Path) -> None:
-    with pytest.raises(DatasetError, match=r"no \.hdf5"):
-        datasets.load(tmp_path)
+    with pytest.raises(LoadError, match=r"holds no BROAD \.hdf5 trial, rosbag2 bag, PX4"):
+        loaders.load(tmp_path)
     (tmp_path / "x.csv").write_text("1,2\n")
-    with pytest.raises(DatasetError, match="not a BROAD"):
-        datasets.load(tmp_path / "x.csv")
+    with pytest.raises(LoadError, match=r"x\.csv: not a BROAD \.hdf5 trial or rosbag2 bag or"):
+        loaders.load(tmp_path / "x.csv")
+
+
+@pytest.mark.parametrize(("path", "name"), [
+    (TRIAL, "broad"), (BAGS / "px4_sample_log_small", "rosbag2"),
+    (BAGS / "px4_sample_log_small" / "px4_sample_log_small.mcap", "rosbag2"),
+    (PX4_LOG, "px4"), (BAGS, None), (BAGS / "README.md", None)])
+def test_registry_tells_the_format_by_file_kind(path: Path, name: str | None) -> None:
+    found = loaders.format_of(path)
+    assert (found and found.name) == name
+
+
+def test_missing_format_library_is_a_load_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pyulog", None)  # import pyulog now raises ImportError
+    with pytest.raises(LoadError, match=r"sample_log_small\.ulg: cannot read a PX4 \.ulg log"):
+        loaders.load(PX4_LOG)

@@ -1,0 +1,83 @@
+"""Rest detection: when the sensor is still, the mean gyro rate is its bias.
+
+Run once per correction interval on the interval's :class:`MotionSums`. The interval means
+``ω̄`` and ``ā`` are compared with a slow reference (first-order, time constant
+:data:`REFERENCE_TAU`) of themselves; the squared deviation from the reference plus the
+interval's own variance must stay below ``rest_rate_threshold²`` and ``rest_accel_threshold²``
+(and the reference rate below ``gyro_bias_max`` per axis) for ``rest_min_time`` s. Then the
+sensor is at rest and ``ω̄`` is returned as a direct measurement of the gyro bias.
+
+A jump of the interval means far beyond the thresholds (× :data:`SNAP`: a jolt, the start of
+a turn) restarts the reference from the new means instead of letting it decay from the
+transient, so a short disturbance does not delay the next rest by ``REFERENCE_TAU``-multiples.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from attitude_estimator.core.interval import MotionSums
+from attitude_estimator.core.parameters import EstimatorParameters
+
+REFERENCE_TAU = 0.25
+"""s: time constant of the reference the interval means are compared with."""
+SNAP = 10.0
+"""× the rest thresholds: a larger jump of the interval mean restarts the reference."""
+
+
+class RestReference(NamedTuple):
+    """Slow reference of the interval means: rate (rad/s) and specific force (m/s²)."""
+
+    gyro_x: float
+    gyro_y: float
+    gyro_z: float
+    accel_x: float
+    accel_y: float
+    accel_z: float
+
+
+class RestDetector:
+    """Detects rest from interval statistics (see module docstring)."""
+
+    def __init__(self, params: EstimatorParameters) -> None:
+        self.params = params
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the reference and the time at rest (after (re)initialisation)."""
+        self.at_rest = False
+        self.time_at_rest = 0.0
+        self.reference: RestReference | None = None
+
+    def update(self, span: float, motion: MotionSums) -> tuple[float, float, float] | None:
+        """Feed one interval of ``span`` s; return its mean rate (rad/s) if at rest."""
+        p = self.params
+        inv = 1.0 / motion.count
+        mgx, mgy, mgz = motion.gyro_x * inv, motion.gyro_y * inv, motion.gyro_z * inv
+        max_, may, maz = motion.accel_x * inv, motion.accel_y * inv, motion.accel_z * inv
+        var_g = max(motion.gyro_square * inv - (mgx * mgx + mgy * mgy + mgz * mgz), 0.0)
+        var_a = max(motion.accel_square * inv - (max_ * max_ + may * may + maz * maz), 0.0)
+        ref = self.reference
+        snap_g = (SNAP * p.rest_rate_threshold) ** 2
+        snap_a = (SNAP * p.rest_accel_threshold) ** 2
+        means = RestReference(mgx, mgy, mgz, max_, may, maz)
+        if ref is None or (
+                (mgx - ref.gyro_x) ** 2 + (mgy - ref.gyro_y) ** 2 + (mgz - ref.gyro_z) ** 2
+                > snap_g
+                or (max_ - ref.accel_x) ** 2 + (may - ref.accel_y) ** 2
+                + (maz - ref.accel_z) ** 2 > snap_a):
+            ref = means  # first interval, or a jolt: start the reference afresh
+        k = min(1.0, span / REFERENCE_TAU)
+        ref = self.reference = RestReference(
+            *(r + k * (m - r) for r, m in zip(ref, means, strict=True)))
+        dg = ((mgx - ref.gyro_x) ** 2 + (mgy - ref.gyro_y) ** 2 + (mgz - ref.gyro_z) ** 2
+              + var_g)
+        da = ((max_ - ref.accel_x) ** 2 + (may - ref.accel_y) ** 2 + (maz - ref.accel_z) ** 2
+              + var_a)
+        bmax = p.gyro_bias_max
+        still = (dg < p.rest_rate_threshold ** 2 and da < p.rest_accel_threshold ** 2
+                 and abs(ref.gyro_x) < bmax and abs(ref.gyro_y) < bmax
+                 and abs(ref.gyro_z) < bmax)
+        self.time_at_rest = self.time_at_rest + span if still else 0.0
+        self.at_rest = self.time_at_rest >= p.rest_min_time
+        return (mgx, mgy, mgz) if self.at_rest else None

@@ -1,0 +1,138 @@
+"""Read a PX4 flight log (ULog ``.ulg``) into a :class:`Recording`, ROS-free (pyulog).
+
+* IMU: ``sensor_combined`` (``timestamp`` µs since boot, ``gyro_rad[3]`` — older logs
+  ``gyro_rad_s[3]`` — rad/s, ``accelerometer_m_s2[3]`` m/s²), FRD body turned into FLU by
+  negating y and z. Stamps ``ns = 1000 · µs``; ``stamps`` from them with
+  ``ros_convention.stamp_to_seconds``, exactly as a converted bag gives them.
+* Reference: ``vehicle_attitude.q`` (w, x, y, z, FRD → NED; PX4's own EKF2, a reference, not
+  truth) turned into ENU/FLU, ``q_ENU←FLU = R ⊗ q ⊗ S``, stamped with ``timestamp_sample`` (the
+  IMU time the estimate belongs to) where logged, else ``timestamp``. It is kept at its own
+  stamps (``reference_samples``) and slerped to the IMU stamps (``reference``) by
+  :func:`attitude_estimator.data.reference.interpolate_reference`, as for a PX4 bag.
+* Noise variances: ``EKF2_GYR_NOISE²`` and ``EKF2_ACC_NOISE²`` from the log's parameters
+  (PX4 defaults if absent).
+
+Robust to real logs: of several instances (``multi_id``) the one with most samples, repeated
+subscriptions of it merged, timestamps sorted and de-duplicated (first kept); rows with a zero
+stamp, a missing accelerometer sample (``accelerometer_timestamp_relative`` invalid) or
+non-finite values dropped.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data.recording import LoadError, Recording, nominal_rate
+from attitude_estimator.data.reference import interpolate_reference
+from attitude_estimator.data.ros_convention import nanoseconds_to_stamp, stamp_to_seconds
+
+SUFFIXES = (".ulg",)
+GYRO_NOISE = 0.015  # rad/s, EKF2_GYR_NOISE default
+ACCEL_NOISE = 0.35  # m/s², EKF2_ACC_NOISE default
+RELATIVE_TIMESTAMP_INVALID = 0x7FFFFFFF  # sensor_combined: accelerometer sample missing
+NANOSECONDS_PER_MICROSECOND = 1000
+# q_ENU←FLU = R ⊗ q_NED←FRD ⊗ S: R turns NED into ENU, S turns FLU into FRD (w, x, y, z).
+NED_TO_ENU = np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0])
+FLU_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
+FRD_TO_FLU_AXES = np.array([1.0, -1.0, -1.0])  # multiply a body vector's components
+
+
+def topic_rows(ulog: object, name: str) -> dict[str, np.ndarray] | None:
+    """All samples of topic ``name`` from its fullest instance (``multi_id``), merged over
+    repeated subscriptions of that instance, sorted by ``timestamp`` (µs) with duplicates and
+    zero stamps dropped; ``None`` if the log has no such topic."""
+    by_instance: dict[int, list] = {}
+    for data in ulog.data_list:
+        if data.name == name:
+            by_instance.setdefault(data.multi_id, []).append(data.data)
+    if not by_instance:
+        return None
+    parts = max(by_instance.values(), key=lambda p: (sum(len(d["timestamp"]) for d in p)))
+    fields = set.intersection(*(set(d) for d in parts))
+    rows = {f: np.concatenate([np.asarray(d[f]) for d in parts]) for f in fields}
+    t = rows["timestamp"].astype(np.int64)
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    keep = np.r_[True, np.diff(t) > 0] & (t > 0)
+    return {f: v[order][keep] for f, v in rows.items()}
+
+
+def _vector(rows: dict[str, np.ndarray], names: tuple[str, ...], path: Path) -> np.ndarray:
+    """(K, 3) float64 of the first field ``name[0..2]`` present among ``names``."""
+    for name in names:
+        if all(f"{name}[{i}]" in rows for i in range(3)):
+            return np.column_stack([rows[f"{name}[{i}]"] for i in range(3)]).astype(np.float64)
+    raise LoadError(f"{path}: sensor_combined has no field {names[0]}[3]")
+
+
+def _reference(ulog: object) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stamps ns (M,), q_ENU←FLU (M, 4)) of ``vehicle_attitude``, or ``None`` if unusable."""
+    att = topic_rows(ulog, "vehicle_attitude")
+    if att is None or not all(f"q[{i}]" in att for i in range(4)):
+        return None
+    t = att["timestamp"].astype(np.int64)
+    if "timestamp_sample" in att:
+        sample_t = att["timestamp_sample"].astype(np.int64)
+        t = np.where(sample_t > 0, sample_t, t)
+    q = np.column_stack([att[f"q[{i}]"] for i in range(4)]).astype(np.float64)
+    good = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0.5) & (t > 0)
+    order = np.argsort(t[good], kind="stable")
+    t, q = t[good][order], q[good][order]
+    keep = np.r_[True, np.diff(t) > 0] if len(t) else np.zeros(0, bool)
+    if not keep.any():
+        return None
+    q_enu = quat.multiply(NED_TO_ENU, quat.multiply(quat.normalise(q[keep]), FLU_TO_FRD))
+    return t[keep] * NANOSECONDS_PER_MICROSECOND, q_enu
+
+
+def load_px4(path: str | Path) -> Recording:
+    """Read a PX4 ULog into a :class:`Recording` (see module doc): kind ``"px4"`` if the log
+    has a usable ``vehicle_attitude``, else ``"imu"`` (no reference).
+
+    Raises:
+        LoadError: not a readable ULog, no (valid) ``sensor_combined`` sample.
+    """
+    from pyulog import ULog
+
+    path = Path(path)
+    try:
+        ulog = ULog(str(path), ["sensor_combined", "vehicle_attitude"])
+    except Exception as error:  # pyulog raises many types for a bad file
+        reason = " ".join(str(error).split()) or type(error).__name__
+        raise LoadError(f"{path}: not a readable PX4 ULog ({reason})") from None
+    imu = topic_rows(ulog, "sensor_combined")
+    if imu is None or len(imu["timestamp"]) == 0:
+        raise LoadError(f"{path}: log has no sensor_combined samples")
+    gyro = _vector(imu, ("gyro_rad", "gyro_rad_s"), path) * FRD_TO_FLU_AXES
+    accel = _vector(imu, ("accelerometer_m_s2",), path) * FRD_TO_FLU_AXES
+    ok = np.all(np.isfinite(gyro), axis=1) & np.all(np.isfinite(accel), axis=1)
+    if "accelerometer_timestamp_relative" in imu:
+        ok &= imu["accelerometer_timestamp_relative"] != RELATIVE_TIMESTAMP_INVALID
+    if not ok.any():
+        raise LoadError(f"{path}: sensor_combined has no valid sample")
+    stamps_ns = imu["timestamp"][ok].astype(np.int64) * NANOSECONDS_PER_MICROSECOND
+    stamps = np.asarray([stamp_to_seconds(*nanoseconds_to_stamp(t)) for t in stamps_ns],
+                        dtype=np.float64)
+    params = ulog.initial_parameters
+    gyro_noise = float(params.get("EKF2_GYR_NOISE", GYRO_NOISE))
+    accel_noise = float(params.get("EKF2_ACC_NOISE", ACCEL_NOISE))
+    reference = _reference(ulog)
+    ref_ns, ref_q = reference if reference is not None else (None, None)
+    return Recording(
+        name=path.stem,
+        stamps=stamps,
+        gyro=gyro[ok],
+        accel=accel[ok],
+        reference=None if reference is None else interpolate_reference(stamps_ns, ref_ns, ref_q),
+        kind="imu" if reference is None else "px4",
+        source=str(path),
+        rate_hz=nominal_rate(stamps),
+        stamps_ns=stamps_ns,
+        reference_stamps_ns=ref_ns,
+        reference_samples=ref_q,
+        gyro_variance=np.full(3, gyro_noise**2),
+        accel_variance=np.full(3, accel_noise**2),
+    )
