@@ -1,4 +1,13 @@
-"""ament_python build of attitude_estimator (colcon) and editable pip install (scripts/setup)."""
+"""ament_python build of attitude_estimator (colcon) and pip install (``pip install .``).
+
+``install_requires`` is what the node needs at run time, so ``pip install .`` into a fresh
+Python ≥ 3.10 environment gives a working ``attitude_estimator`` (ROS 2 Jazzy from the PyPI
+wheels: rclpy with Fast DDS and the message packages it uses). The extras add the offline
+tools (``[tools]``: bags, PX4 logs, BROAD files, plots) and the comparison filters of
+``evaluate --compare`` (``[compare]``). In a ROS workspace colcon installs none of these:
+``rosdep install`` resolves ``package.xml`` instead. The exact versions the tests run with are
+pinned in ``requirements.txt`` (run time) and ``requirements-dev.txt`` (tests, lint, build).
+"""
 
 from glob import glob
 
@@ -14,11 +23,22 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
-    install_requires=["setuptools"],
+    install_requires=[
+        "numpy>=1.26",
+        "filterpy>=1.4.5",  # brings scipy (used) and matplotlib (not imported by the node)
+        "ros-jazzy-rclpy[fastrtps]>=7.1,<8",
+        "ros-sensor-msgs>=5.3,<6",
+        "ros-geometry-msgs>=5.3,<6",
+        "ros-diagnostic-msgs>=5.3,<6",
+    ],
     extras_require={
-        # Peers for `evaluate --compare` and the benchmarks (not needed at run time).
-        "bench": ["vqf", "imufusion", "ahrs"],
+        # offline tools: replay / capture / convert / evaluate (bags of any message type)
+        "tools": ["ros-jazzy-common-interfaces>=5.3,<6", "rosbags>=0.10", "zstandard",
+                  "pyulog>=1.0", "h5py>=3.6", "matplotlib>=3.6", "tqdm>=4.60", "PyYAML>=6"],
+        # peers for `evaluate --compare` and the benchmarks
+        "compare": ["vqf", "imufusion", "ahrs"],
     },
     zip_safe=True,
     maintainer="attitude_estimator maintainers",
@@ -28,7 +48,7 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            f"attitude_estimator = {PACKAGE}.ros.node:main",
+            f"attitude_estimator = {PACKAGE}.ros.run:main",
         ],
     },
 )

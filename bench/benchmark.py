@@ -84,11 +84,13 @@ def node_command() -> list[str] | None:
     if script.exists():
         return [str(script)]
     if (ROOT / "attitude_estimator" / "ros" / "node.py").exists():
-        return [PYTHON, "-m", "attitude_estimator.ros.node"]
+        return [PYTHON, "-m", "attitude_estimator.ros.run"]
     return None
 
 
 CONSUMERS = {"relay": lambda: [PYTHON, str(BENCH / "relay.py")], "node": node_command}
+NODE_ARGS: list[str] = []
+"""Extra ``--ros-args`` for the node (``--node-args``), e.g. ``-p publish_imu:=false``."""
 
 
 def start(cmd: list[str], log: Path | None = None) -> subprocess.Popen:
@@ -157,17 +159,25 @@ class Collector:
     each output's tilt from level, degrees: 2·arccos(√(w² + z²)) (ENU world).
     """
 
-    def __init__(self, node: object, topic: str = "attitude", check_quaternion: bool = False):
+    def __init__(self, node: object, topic: str = "attitude", check_quaternion: bool = False,
+                 imu_topic: str | None = None):
         from geometry_msgs.msg import QuaternionStamped
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Imu
 
         qos = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.msg_type = QuaternionStamped
         self.subscription = node.create_subscription(
             QuaternionStamped, topic, lambda _: None, qos, raw=True)
-        self.wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+        # imu/data too (a consumer of the node's second output, as a drone's EKF would be):
+        # drained and counted only
+        self.imu_subscription = None if imu_topic is None else node.create_subscription(
+            Imu, imu_topic, lambda _: None, qos, raw=True)
+        self.imu_received = 0
+        self.wait_set = _rclpy.WaitSet(2 if imu_topic else 1, 0, 0, 0, 0, 0,
+                                       node.context.handle)
         self.check_quaternion = check_quaternion
         self.stamps = array("q")
         self.received = array("q")
@@ -183,7 +193,14 @@ class Collector:
         ws = self.wait_set
         ws.clear_entities()
         ws.add_subscription(self.subscription.handle)
+        if self.imu_subscription is not None:
+            ws.add_subscription(self.imu_subscription.handle)
         ws.wait(int(timeout * 1e9))
+        if self.imu_subscription is not None:
+            take_imu, imu_type = (self.imu_subscription.handle.take_message,
+                                  self.imu_subscription.msg_type)
+            while take_imu(imu_type, True) is not None:
+                self.imu_received += 1
         take = self.subscription.handle.take_message
         count = 0
         while True:
@@ -247,10 +264,10 @@ def measure_rate(collector: Collector, consumer: subprocess.Popen, rate: float,
             raise RuntimeError(f"no output at {rate} Hz")
         collector.run_for(warmup)
         t_a, cpu_a, run_a = time.time_ns(), cpu_seconds(consumer.pid), run_seconds(consumer.pid)
-        pub_a = cpu_seconds(source.pid)
+        pub_a, imu_a = cpu_seconds(source.pid), collector.imu_received
         collector.run_for(window)
         t_b, cpu_b, run_b = time.time_ns(), cpu_seconds(consumer.pid), run_seconds(consumer.pid)
-        pub_b = cpu_seconds(source.pid)
+        pub_b, imu_b = cpu_seconds(source.pid), collector.imu_received
         collector.run_for(0.3)
     finally:
         source.send_signal(signal.SIGINT)
@@ -276,7 +293,7 @@ def measure_rate(collector: Collector, consumer: subprocess.Popen, rate: float,
         "cpu_pct": 100.0 * (cpu_b - cpu_a) / seconds,
         "publisher_cpu_pct": 100.0 * (pub_b - pub_a) / seconds,
         "latency_p50_us": _percentile(got, 50), "latency_p99_us": _percentile(got, 99),
-        "source_rate_hz": summary["rate"],
+        "source_rate_hz": summary["rate"], "imu_data_hz": (imu_b - imu_a) / seconds,
     }
 
 
@@ -391,14 +408,18 @@ def table(results: dict) -> str:
     m = results["machine"]
     lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy "
              f"{m['rclpy']}, {m['rmw']}, load {m['load_avg_1min']:.2f}, DDS {results['isolation']}",
-             "", "| consumer | rate | in Hz | out Hz | CPU µs/input | (schedstat) | "
-             "CPU µs/output | CPU % | delivered % | p50 µs | p99 µs |", "|---" * 11 + "|"]
+             f"node arguments: {results.get('node_args') or 'none'}; imu/data subscribed: "
+             f"{results.get('imu_subscriber', False)}",
+             "", "| consumer | rate | in Hz | out Hz | imu/data Hz | CPU µs/input | "
+             "(schedstat) | CPU µs/output | CPU % | delivered % | p50 µs | p99 µs |",
+             "|---" * 12 + "|"]
     dds = results["dds"]
     for name, res in dds.items():
         for p in res["points"]:
             lines.append(
                 f"| {name} | {rate_label(p['rate_hz'])} | {p['input_hz']:.0f} | "
-                f"{p['output_hz']:.0f} | {p['cpu_us_per_msg']:.1f} | "
+                f"{p['output_hz']:.0f} | {p.get('imu_data_hz', 0):.0f} | "
+                f"{p['cpu_us_per_msg']:.1f} | "
                 f"{p['cpu_sched_us_per_msg']:.1f} | {p['cpu_us_per_output']:.1f} | "
                 f"{p['cpu_pct']:.0f} | "
                 f"{p['delivered_pct']:.2f} | "
@@ -458,6 +479,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--consumers", default="relay,node", help="comma list: relay,node")
     parser.add_argument("--no-core", action="store_true", help="skip the core benchmark")
     parser.add_argument("--no-dds", action="store_true", help="skip the DDS benchmark")
+    parser.add_argument("--node-args", default="", help="ROS arguments for the node, e.g. "
+                        "'-p publish_imu:=false' (default: none; imu/data is on)")
+    parser.add_argument("--no-imu-subscriber", action="store_true",
+                        help="do not subscribe to imu/data (the node's second output)")
+    parser.add_argument("--node-command", default="", help="command that starts the node "
+                        "instead of the console script, e.g. another checkout's "
+                        "'env PYTHONPATH=/tmp/old python -m attitude_estimator.ros.node'")
     args = parser.parse_args(argv)
     isolation = ensure_isolated(str(Path(__file__).resolve()), argv)
     rates = [1000.0, 4000.0] if args.quick else [200.0, 1000.0, 4000.0, 0.0]
@@ -470,9 +498,15 @@ def main(argv: list[str] | None = None) -> int:
 
         rclpy.init()
         node = rclpy.create_node("bench_collector")
-        collector = Collector(node)
+        collector = Collector(node, imu_topic=None if args.no_imu_subscriber else "imu/data")
+        results["node_args"] = args.node_args
+        results["imu_subscriber"] = not args.no_imu_subscriber
         for name in args.consumers.split(","):
             cmd = CONSUMERS[name]()
+            if name == "node" and args.node_command:
+                cmd = args.node_command.split()
+            if name == "node" and cmd and args.node_args:
+                cmd = [*cmd, "--ros-args", *args.node_args.split()]
             if cmd is None:
                 print(f"{name}: not available yet, skipped", flush=True)
                 continue

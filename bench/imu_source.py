@@ -116,7 +116,9 @@ class Malformer:
 
     Kinds: ``nan``, ``inf`` (±Inf) and ``huge`` (±1e30) in one random gyro/accel component,
     ``zero_accel`` (accel = 0), ``stale`` (stamp equal to the previous one or 1 µs … 50 ms
-    older). Every kind must be rejected by the estimator, so none of them yields an output.
+    older). The estimator rejects every one except a zero or huge acceleration with a valid
+    gyro, which it uses for gyro propagation only (an impact, a broken accelerometer: the
+    output stays valid); :attr:`degraded` says whether the last message was such a one.
     """
 
     KINDS = ("nan", "inf", "huge", "zero_accel", "stale")
@@ -125,17 +127,22 @@ class Malformer:
         self.rng = random.Random(seed)
         self.frame_id = frame_id
         self.counts = dict.fromkeys(self.KINDS, 0)
+        self.degraded = False
 
     def make(self, stamp_ns: int, previous_stamp_ns: int) -> bytes:
         kind = self.rng.choice(self.KINDS)
         self.counts[kind] += 1
         values = [0.0, 0.0, YAW_RATE, 0.0, 0.0, GRAVITY]
+        self.degraded = False
         if kind in ("nan", "inf", "huge"):
             sign = self.rng.choice((-1.0, 1.0))
             bad = {"nan": math.nan, "inf": sign * math.inf, "huge": sign * 1e30}[kind]
-            values[self.rng.randrange(6)] = bad
+            index = self.rng.randrange(6)
+            values[index] = bad
+            self.degraded = kind == "huge" and index >= 3
         elif kind == "zero_accel":
             values[3:] = [0.0, 0.0, 0.0]
+            self.degraded = True
         else:
             back = self.rng.choice((0, 1_000, 1_000_000, 50_000_000))
             stamp_ns = previous_stamp_ns - back
@@ -180,6 +187,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         time.sleep(0.01)
     print(json.dumps({"event": "started"}), flush=True)
     stamps = array("q")
+    degraded = array("q")  # stamps of the malformed messages usable for gyro propagation
     publish = publisher.publish
     malformer = Malformer(frame_id=args.frame_id) if args.malformed > 0 else None
     chance = random.Random(3).random
@@ -210,6 +218,8 @@ def run(args: argparse.Namespace) -> dict[str, object]:
             previous, stamp = stamp, time.time_ns()
             if malformer is not None and chance() < args.malformed:
                 publish(malformer.make(stamp, previous))
+                if malformer.degraded:
+                    degraded.append(stamp)
                 stamp = previous  # the next stale message refers to the last good stamp
             else:
                 publish(templates.next(stamp))
@@ -221,6 +231,9 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     if args.stamps_out:
         with open(args.stamps_out, "wb") as out:
             stamps.tofile(out)
+    if args.degraded_out:
+        with open(args.degraded_out, "wb") as out:
+            degraded.tofile(out)
     node.destroy_node()
     rclpy.try_shutdown()
     return {"event": "done", "sent": sent, "good": len(stamps), "seconds": elapsed,
@@ -237,6 +250,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--wait-subscribers", type=int, default=1)
     parser.add_argument("--match-timeout", type=float, default=20.0, help="s")
     parser.add_argument("--stamps-out", help="write good messages' stamps (int64 ns) here")
+    parser.add_argument("--degraded-out", help="write the stamps (int64 ns) of the malformed "
+                        "messages with a zero or huge acceleration (gyro-only) here")
     parser.add_argument("--malformed", type=float, default=0.0, help="fraction of bad messages")
     parser.add_argument("--gap-every", type=float, default=0.0, help="s between pauses; 0 = none")
     parser.add_argument("--gap", type=float, default=0.15, help="pause length, s")

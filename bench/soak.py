@@ -20,7 +20,10 @@ Reported:
   best-effort input or between its reliable output (keep-last ``attitude_qos_depth``) and the
   collector;
 * outputs from malformed input (a stamp not among the good ones, or one output twice), and
-  invalid outputs (non-finite or non-unit quaternions): both must be 0;
+  invalid outputs (non-finite or non-unit quaternions): both must be 0. A malformed message
+  with a zero or huge acceleration but a valid gyro is used for gyro propagation only (the
+  core's ``gyro_only``): its output is counted apart (``outputs_from_degraded``) and must be
+  valid like every other;
 * recovery: from the start of the clean phase, time until the output stays within 1° of level,
   and the final tilt.
 """
@@ -107,12 +110,14 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
         soak_stamps = tmp.name
     with tempfile.NamedTemporaryFile(suffix=".stamps", delete=False) as tmp:
         clean_stamps = tmp.name
+    with tempfile.NamedTemporaryFile(suffix=".stamps", delete=False) as tmp:
+        degraded_stamps = tmp.name
     try:
         if not collector.wait_until(lambda: collector.publisher_count() > 0, 30.0):
             raise RuntimeError(f"node not discovered (see {log})")
         source = imu_source(rate, soak_stamps, extra=[
             *topic, "--duration", str(seconds), "--malformed", str(malformed),
-            "--gap-every", str(gap_every)])
+            "--gap-every", str(gap_every), "--degraded-out", degraded_stamps])
         source.stdout.readline()  # "started"
         t0 = time.monotonic()
         cpu0 = cpu_seconds(node.pid)
@@ -151,10 +156,12 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
     good = _read_stamps(soak_stamps)
     clean_sent = _read_stamps(clean_stamps)
     good_set = set(good)
+    degraded = set(_read_stamps(degraded_stamps))
     seen = Counter(collector.stamps[:soak_outputs])
     delivered = sum(1 for s in good_set if s in seen)
-    from_malformed = sum(n for s, n in seen.items() if s not in good_set) + sum(
+    from_malformed = sum(n for s, n in seen.items() if s not in good_set | degraded) + sum(
         n - 1 for n in seen.values() if n > 1)
+    from_degraded = sum(n for s, n in seen.items() if s in degraded)
     # recovery: first clean-phase output from which on every output is within 1° of level
     clean_start = clean_sent[0] if clean_sent else 0
     phase = [(s, t) for s, t in zip(collector.stamps[soak_outputs:],
@@ -173,7 +180,8 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
         "gaps": summary["gaps"], "skipped_slots": summary["skipped"],
         "outputs": soak_outputs, "delivered_good": delivered,
         "loss_pct": 100.0 * (1 - delivered / max(len(good), 1)),
-        "outputs_from_malformed": from_malformed, "invalid_outputs": collector.invalid,
+        "outputs_from_malformed": from_malformed, "outputs_from_degraded": from_degraded,
+        "invalid_outputs": collector.invalid,
         "cpu_pct": 100.0 * cpu / soak_seconds, "cpu_us_per_msg": 1e6 * cpu / max(summary["sent"],
                                                                                   1),
         "rss_start_mib": rss[0][1] / 2**20, "rss_after_warmup_mib": rss_warm / 2**20,

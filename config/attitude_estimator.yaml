@@ -13,13 +13,26 @@
     integrator: "exponential"
     # World frame of the output orientation (REP-103 ENU, or NED); one of: enu, ned
     world_frame: "enu"
-    # Latency of the gyro relative to the true motion (sensor filter group delay): the output
-    # orientation is predicted this far ahead with the current bias-corrected rate, q ⊗ exp(½ ω
-    # τ_lat); the internal state is not [s]; 0 ≤ value ≤ 0.05 s
-    gyro_latency: 0.0025
-    # Forward stamp gap above which the estimator re-initialises from the accelerometer (gyro bias
-    # kept) [s]; 0.0001 ≤ value ≤ 10 s
+    # How the IMU samples the rate: 'instantaneous' (the rate at the stamp; the step from the
+    # previous stamp integrates the mean of both ends) or 'interval_mean' (each sample is already
+    # the mean rate over the interval ending at its stamp, e.g. PX4 delta angles); one of:
+    # instantaneous, interval_mean
+    gyro_sampling: "instantaneous"
+    # Rate between two instantaneous samples: 'linear' (trapezoid, the mean of both ends) or
+    # 'parabolic' (also the curvature through the sample before: exact for quadratic rates, removes
+    # the trapezoid's (ωΔt)²/12 error at low sample rates); one of: linear, parabolic
+    gyro_interpolation: "parabolic"
+    # Delay of the IMU behind the true motion (its filter group delay; `evaluate` measures it
+    # against a reference): the output orientation is predicted this far ahead with the latest bias-
+    # corrected rate, q ⊗ exp(½ (ω_k − b) τ_lat); the internal state is not [s]; 0 ≤ value ≤ 0.05 s
+    gyro_latency: 0.004
+    # Shortest forward stamp gap that re-initialises: a confirmed jump longer than max(max_dt,
+    # gap_intervals × the observed sample interval) re-aligns the tilt from the accelerometer (gyro
+    # bias and heading kept) [s]; 0.0001 ≤ value ≤ 10 s
     max_dt: 0.1
+    # A confirmed forward stamp jump longer than this many observed sample intervals (and longer
+    # than max_dt) re-initialises instead of stepping across; 2 ≤ value ≤ 1000
+    gap_intervals: 5.0
     # Backward stamp jump above which the estimator resets; smaller backward steps or equal stamps
     # are dropped as stale [s]; 0 ≤ value ≤ 1e+06 s
     time_jump_threshold: 1.0
@@ -89,35 +102,133 @@
     # Gross-error recovery: how long the disagreement must persist before the tilt is re-aligned
     # from the accelerometer (heading kept, bias re-learnt) [s]; 0.05 ≤ value ≤ 60 s
     realign_time: 0.5
+    # Use magnetometer samples when they arrive (a heading-only measurement: never tilts
+    # roll/pitch); the estimator never waits for them, and without them it is exactly the 6D one
+    use_mag: true
+    # Hard-iron offset subtracted from the magnetometer's x reading (sensor frame) [T]; -0.01 ≤
+    # value ≤ 0.01 T
+    mag_bias_x: 0.0
+    # Hard-iron offset subtracted from the magnetometer's y reading (sensor frame) [T]; -0.01 ≤
+    # value ≤ 0.01 T
+    mag_bias_y: 0.0
+    # Hard-iron offset subtracted from the magnetometer's z reading (sensor frame) [T]; -0.01 ≤
+    # value ≤ 0.01 T
+    mag_bias_z: 0.0
+    # Magnetic declination, positive east of true north: after it the world y axis is true north
+    # [rad]; -3.14159 ≤ value ≤ 3.14159 rad
+    declination: 0.0
+    # Calibrated field norm below which a magnetometer sample is rejected (broken sensor or unit
+    # error; Earth's field is 22–67 µT) [T]; 0 ≤ value ≤ 0.001 T
+    mag_min_field: 5.0e-06
+    # Calibrated field norm above which a magnetometer sample is rejected (saturation, or µT / gauss
+    # passed as tesla) [T]; 1e-05 ≤ value ≤ 1 T
+    mag_max_field: 0.001
+    # Matching window: a magnetometer sample whose stamp is within max(this, the observed IMU sample
+    # interval) of the state's stamp is used, the orientation taken to its stamp by the current
+    # rate; a farther one is stale or ahead [s]; 0 ≤ value ≤ 1 s
+    mag_max_offset: 0.02
+    # Delay of the magnetometer behind its stamps (its own filtering); with mag_latency_estimate,
+    # the value used until the online estimate is confident [s]; 0 ≤ value ≤ 0.2 s
+    mag_latency: 0.0
+    # Estimate the magnetometer's delay online (least squares of the world-frame field's fast
+    # changes on ω × m while the field is trusted)
+    mag_latency_estimate: true
+    # Noise density of the heading the magnetometer measures (its slow part: residual calibration,
+    # indoor field gradients); sets the heading time constant [rad/√Hz]; 0.0001 ≤ value ≤ 10 rad/√Hz
+    mag_heading_noise: 0.05
+    # Heading random walk per radian turned about the vertical (gyro scale-factor and misalignment
+    # errors), added to the heading variance once the magnetometer has aligned it (assumes the
+    # magnetometer's delay is compensated: mag_latency_estimate or mag_latency) [rad/√rad]; 0 ≤
+    # value ≤ 1 rad/√rad
+    heading_rotation_noise: 0.005
+    # Mahalanobis distance of the heading innovation above which its noise is inflated so the
+    # correction stays at the gate (soft gating) [σ]; 0.5 ≤ value ≤ 100 σ
+    mag_innovation_gate: 3.0
+    # Time constant of the low-pass on the field's norm and dip that is compared with the reference
+    # [s]; 0 ≤ value ≤ 10 s
+    mag_current_tau: 0.05
+    # Time constant with which the reference norm and dip follow a trusted field [s]; 0.1 ≤ value ≤
+    # 1000 s
+    mag_reference_tau: 20.0
+    # Relative deviation of the field norm from the reference above which the field is disturbed;
+    # 0.001 ≤ value ≤ 10
+    mag_norm_threshold: 0.1
+    # Deviation of the dip angle from the reference above which the field is disturbed [rad]; 0.0001
+    # ≤ value ≤ 3.14159 rad
+    mag_dip_threshold: 0.17453292519943295
+    # Time the field must stay within the thresholds before it is trusted (again); also the steady
+    # time of the first field before the heading is aligned from it [s]; 0 ≤ value ≤ 60 s
+    mag_min_undisturbed_time: 0.5
+    # A disturbed but steady field becomes the new reference after this much time turning faster
+    # than mag_new_min_rate [s]; 0.1 ≤ value ≤ 3600 s
+    mag_new_time: 20.0
+    # Rate above which time counts towards accepting a new field (a field that stays steady while
+    # the body turns is not fixed to the body) [rad/s]; 0 ≤ value ≤ 35 rad/s
+    mag_new_min_rate: 0.3490658503988659
+    # After this much continuous rejection, a field steady for mag_new_time (any motion) becomes the
+    # new reference [s]; 1 ≤ value ≤ 1e+06 s
+    mag_max_rejection_time: 60.0
+    # Magnetometer status 'missing' (6D fallback) after this long without a sample, in IMU time [s];
+    # 0.01 ≤ value ≤ 3600 s
+    mag_timeout: 1.0
     # ---- node ----------------------------------------------------------------------------------
     # frame_id of the outputs; empty = the input's frame_id
     frame_id: ""
-    # Also publish imu/data: the input Imu with orientation and orientation_covariance from the
-    # filter
-    publish_imu: false
+    # Also publish imu/data (as imu_filter_madgwick does): the input Imu with orientation and
+    # orientation_covariance from the filter, rates and accelerations with their covariances copied
+    publish_imu: true
+    # imu_filter_madgwick's name: added in quadrature to the filter's attitude standard deviation on
+    # each axis of imu/data's orientation_covariance (a floor for model errors the filter does not
+    # know of); 0 = the filter's covariance alone [rad]; 0 ≤ value ≤ 3.14159 rad
+    orientation_stddev: 0.0
+    # imu_filter_madgwick's name: rotation about the world z axis (up in ENU, down in NED) applied
+    # to every published orientation, q_out = R_z(yaw_offset) ⊗ q (e.g. the known initial heading:
+    # the 6D heading starts at 0); not applied by the offline tools [rad]; -6.28319 ≤ value ≤
+    # 6.28319 rad
+    yaw_offset: 0.0
     # Publish every n-th accepted estimate (1 = all); the filter still uses every sample; 1 ≤ value
     # ≤ 10000
     publish_decimation: 1
+    # frame_id of the one IMU to use; messages of any other frame_id on the topic are rejected
+    # (other_source) and /diagnostics say ERROR. Empty = lock onto the frame_id of the first
+    # accepted message
+    expected_frame_id: ""
+    # With expected_frame_id empty: when the locked IMU has been silent this long, the next accepted
+    # message of another frame_id takes over (the filter is reset first) [s]; 0.01 ≤ value ≤ 3600 s
+    source_timeout: 1.0
     # Diagnostics WARN when no IMU message arrived for longer than this [s]; 0.01 ≤ value ≤ 3600 s
     stale_input_timeout: 1.0
+    # Window over which /diagnostics count re-initialisations, rejections and degraded samples [s];
+    # 0.5 ≤ value ≤ 3600 s
+    degradation_window: 10.0
+    # More than this many re-initialisations (time reset, gap, re-alignment, source switch) in
+    # degradation_window → /diagnostics ERROR; more than this many rejected or degraded samples →
+    # WARN; 0 ≤ value ≤ 1000000
+    degradation_threshold: 3
     # Period of the /diagnostics status [s]; 0.05 ≤ value ≤ 60 s (read-only)
     diagnostics_period: 1.0
-    # History depth of the imu/data_raw subscription (sensor-data profile otherwise): 0.5 s of a 1
-    # kHz IMU, so a scheduler stall loses no sample (the filter needs every one; a gap > max_dt re-
-    # initialises); 1 ≤ value ≤ 100000 (read-only)
+    # Broadcast the orientation as a TF transform fixed_frame → the IMU frame (needs tf2_ros, i.e.
+    # an apt ROS install; without it a warning says so). Off by default, unlike imu_filter_madgwick:
+    # on a drone the IMU frame usually has a parent already (read-only)
+    publish_tf: false
+    # Parent frame of the TF transform (publish_tf) (read-only)
+    fixed_frame: "odom"
+    # History depth of the imu/data_raw and imu/mag subscriptions (sensor-data profile otherwise):
+    # 0.5 s of a 1 kHz IMU, so a scheduler stall loses no sample (the filter needs every one; a gap
+    # > max_dt re-initialises); 1 ≤ value ≤ 100000 (read-only)
     qos_depth: 500
-    # Reliability of the imu/data_raw subscription; best_effort matches every publisher, reliable
-    # only reliable ones; one of: best_effort, reliable (read-only)
+    # Reliability of the imu/data_raw and imu/mag subscriptions; best_effort matches every
+    # publisher, reliable only reliable ones; one of: best_effort, reliable (read-only)
     qos_reliability: "best_effort"
     # History depth of the attitude and imu/data publishers (reliable, keep last); 1 ≤ value ≤
     # 100000 (read-only)
     attitude_qos_depth: 500
-    # Fast loop of main() only: how often timers (diagnostics), parameter services and QoS events
-    # are polled. Smaller = quicker parameter/diagnostic response, more idle CPU; subscriptions
-    # (imu/data_raw, /clock with use_sim_time) are waited on and served on arrival [s]; 0.001 ≤
-    # value ≤ 1 s (read-only)
+    # Fast loop of the console script only: how often timers (diagnostics), parameter services and
+    # QoS events are polled. Smaller = quicker parameter/diagnostic response, more idle CPU;
+    # subscriptions (imu/data_raw, imu/mag, /clock with use_sim_time) are waited on and served on
+    # arrival [s]; 0.001 ≤ value ≤ 1 s (read-only)
     executor_period: 0.05
-    # Fast loop of main() only: minimum time between wake-ups. > 0 batches IMU messages (less CPU
-    # per message at high rates) and adds up to this much latency; 0 = process every message on
-    # arrival [s]; 0 ≤ value ≤ 0.05 s (read-only)
+    # Fast loop of the console script only: minimum time between wake-ups. > 0 batches IMU messages
+    # (less CPU per message at high rates) and adds up to this much latency; 0 = process every
+    # message on arrival [s]; 0 ≤ value ≤ 0.05 s (read-only)
     min_wake_interval: 0.0

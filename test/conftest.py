@@ -8,6 +8,7 @@ The ``rclpy_context`` fixture refuses to start otherwise, so DDS traffic never l
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -20,6 +21,9 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))  # the benchmarks' IMU source is shared with the tests
 
 DATASETS = Path(
     os.environ.get(
@@ -84,3 +88,23 @@ def harness_factory(rclpy_context) -> Iterator[Callable[..., object]]:
         h.executor.shutdown()
         h.node.destroy_node()
         h.peer.destroy_node()
+
+
+@pytest.fixture(scope="module")
+def peer(rclpy_context) -> Iterator[object]:
+    """A test-side rclpy node shared by one module's ``rig`` fixtures."""
+    import rclpy
+
+    node = rclpy.create_node("fault_peer")
+    yield node
+    node.destroy_node()
+
+
+@pytest.fixture
+def rig(peer, tmp_path) -> Iterator[object]:
+    """``test_faults.Rig``: the node as a process plus ``peer`` feeding and watching it."""
+    from test_faults import Rig
+
+    r = Rig(peer, tmp_path)
+    yield r
+    r.close()

@@ -131,7 +131,7 @@ def test_single_mcap_file_and_registry_load_accepted() -> None:
 def test_iter_raw_yields_bytes_in_time_order() -> None:
     bag = BAGS / "px4_sample_appended_multiple"
     items = list(iter_raw(bag))
-    assert {t for t, *_ in items} == {"/imu/data_raw", "/ground_truth/attitude"}
+    assert {t for t, *_ in items} == {"/imu/data_raw", "/ground_truth/attitude", "/imu/mag"}
     assert all(isinstance(raw, bytes) for *_, raw in items)
     times = [t for _, _, t, _ in items]
     assert times == sorted(times)

@@ -148,6 +148,48 @@ def test_truncated_imu_raises_codec_error() -> None:
         ros_codec.decode_imu(huge_length)
 
 
+@settings(max_examples=50, deadline=None)
+@given(imu_messages())
+def test_every_truncation_is_reported_as_truncated(msg: Imu) -> None:
+    """Cut anywhere (also inside the frame_id, e.g. at 17–20 bytes): the reason says
+    'truncated', never a misleading 'bad frame_id length'."""
+    buf = serialize_message(msg)
+    for size in range(len(buf)):
+        with pytest.raises(ros_codec.CodecError, match=r"^truncated: "):
+            ros_codec.decode_imu_sample(buf[:size])
+
+
+def test_corrupt_frame_id_length_is_not_called_truncated() -> None:
+    buf = serialize_message(Imu())
+    for length in (0, ros_codec.MAX_FRAME_ID + 1, 0xFFFFFFFF):
+        bad = buf[:12] + struct.pack("<I", length) + buf[16:]
+        with pytest.raises(ros_codec.CodecError, match="bad frame_id length"):
+            ros_codec.decode_imu_sample(bad)
+
+
+@settings(max_examples=200, deadline=None)
+@given(imu_messages(), st.text(st.characters(blacklist_characters="\x00",
+                                            blacklist_categories=("Cs",)), max_size=20),
+       st.lists(doubles, min_size=13, max_size=13))
+def test_with_orientation_and_header_equals_rclpy(msg: Imu, frame_id: str, values) -> None:
+    """imu/data with another frame_id: the new header, the new orientation and covariance,
+    everything else of the input unchanged."""
+    buf = serialize_message(msg)
+    header_end = ros_codec.decode_imu_fast(buf)[9]
+    header = ros_codec.encode_header(msg.header.stamp.sec, msg.header.stamp.nanosec, frame_id)
+    out = ros_codec.with_orientation_and_header(
+        buf, ros_codec.data_offset(header_end), header, tuple(values[:4]), tuple(values[4:]))
+    back = deserialize_message(out, Imu)
+    assert back.header.stamp == msg.header.stamp and back.header.frame_id == frame_id
+    o = back.orientation
+    assert bits((o.x, o.y, o.z, o.w, *back.orientation_covariance)) == bits(values)
+    for name in ("angular_velocity_covariance", "linear_acceleration_covariance"):
+        assert bits(getattr(back, name)) == bits(getattr(msg, name))
+    for name in ("angular_velocity", "linear_acceleration"):
+        a, b = getattr(back, name), getattr(msg, name)
+        assert bits((a.x, a.y, a.z)) == bits((b.x, b.y, b.z))
+
+
 def test_big_endian_decodes() -> None:
     """A hand-built big-endian buffer (other DDS vendors may send one)."""
     values = [float(i) for i in range(37)]

@@ -138,6 +138,35 @@ def test_broad_clip_topics_stamps_and_values(tmp_path: Path) -> None:
     assert [m.data for _, m in mov] == movement.tolist()
 
 
+@pytest.mark.parametrize("log", PX4_LOGS)
+def test_px4_magnetometer_topic(tmp_path: Path, log: str) -> None:
+    """/imu/mag: the log's magnetometer in tesla, FLU, at its own stamps, frame imu_link."""
+    from attitude_estimator.data.px4 import load_px4
+
+    rec = load_px4(DATA / "px4" / f"{log}.ulg")
+    convert.convert(DATA / "px4" / f"{log}.ulg", tmp_path / log)
+    mag = read_all(tmp_path / log)["/imu/mag"]
+    assert len(mag) == len(rec.mag) > 100
+    assert [stamp_ns(m) for _, m in mag] == rec.mag_stamps_ns.tolist()
+    assert all(t == stamp_ns(m) for t, m in mag)
+    first = mag[0][1]
+    assert first.header.frame_id == "imu_link" and list(first.magnetic_field_covariance) == [0] * 9
+    field = first.magnetic_field
+    np.testing.assert_array_equal((field.x, field.y, field.z), rec.mag[0])
+
+
+def test_broad_magnetometer_per_sample_in_tesla(tmp_path: Path) -> None:
+    convert.convert(BROAD_TRIAL, tmp_path / "clip", start=20.0, duration=1.0)
+    msgs = read_all(tmp_path / "clip")
+    imu, mag = msgs["/imu/data_raw"], msgs["/imu/mag"]
+    assert [stamp_ns(m) for _, m in mag] == [stamp_ns(m) for _, m in imu]  # with the IMU
+    with h5py.File(BROAD_TRIAL, "r") as f:
+        first = int(np.ceil(20.0 * float(f.attrs["sampling_rate"]) - 1e-9))
+        micro = f["imu_mag"][first]
+    field = mag[0][1].magnetic_field
+    np.testing.assert_allclose((field.x, field.y, field.z), micro * 1e-6, rtol=1e-15)
+
+
 def test_cli_errors_are_one_line_without_traceback(tmp_path: Path) -> None:
     garbage = tmp_path / "garbage.ulg"
     garbage.write_bytes(b"\x00not a log at all" * 100)
@@ -164,16 +193,20 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path: Path) -> None:
     assert not any((tmp_path / f"o{i}").exists() for i in range(1, 6))  # no partial bags
 
 
-def test_truncated_ulog_converts_what_it_can_or_fails_cleanly(tmp_path: Path) -> None:
+def test_truncated_ulog_converts_what_it_can_with_a_warning(tmp_path: Path) -> None:
     src = (DATA / "px4" / "sample_appended_multiple.ulg").read_bytes()
     cut = tmp_path / "cut.ulg"
     cut.write_bytes(src[: len(src) // 2])
     result = run_cli(str(cut), str(tmp_path / "cut"))
-    assert "Traceback" not in result.stderr
-    if result.returncode == 0:
-        assert 0 < len(load_bag(tmp_path / "cut")) < 2373
-    else:
-        assert result.returncode == 1 and len(result.stderr.strip().splitlines()) == 1
+    assert result.returncode == 0 and "Traceback" not in result.stderr
+    n = len(load_bag(tmp_path / "cut"))
+    assert 0 < n < 2373
+    assert result.stderr.startswith("convert: warning:") and f"read {n} IMU samples" in \
+        result.stderr and len(result.stderr.strip().splitlines()) == 1
+    cut.write_bytes(src[:3000])  # not even one sample: an error
+    result = run_cli(str(cut), str(tmp_path / "cut2"))
+    assert result.returncode == 1 and "truncated" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
 
 
 def readme_commands() -> dict[str, list[str]]:
@@ -234,7 +267,10 @@ def test_bag_clip_keeps_its_stamps(tmp_path: Path) -> None:
     ref_inside = ((source.reference_stamps_ns >= lo)
                   & (source.reference_stamps_ns < lo + 1_500_000_000))
     np.testing.assert_array_equal(clip.reference_samples, source.reference_samples[ref_inside])
-    assert counts == {"/imu/data_raw": inside.sum(), "/ground_truth/attitude": ref_inside.sum()}
+    mag_inside = (source.mag_stamps_ns >= lo) & (source.mag_stamps_ns < lo + 1_500_000_000)
+    np.testing.assert_array_equal(clip.mag, source.mag[mag_inside])
+    assert counts == {"/imu/data_raw": inside.sum(), "/ground_truth/attitude": ref_inside.sum(),
+                      "/imu/mag": mag_inside.sum()}
 
 
 @pytest.mark.parametrize("bag", sorted(p.name for p in BAGS.iterdir() if p.is_dir()))

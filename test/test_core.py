@@ -96,6 +96,27 @@ def test_gyro_latency_reports_the_state_predicted_by_the_bias_corrected_rate(lat
         np.testing.assert_allclose(predicted.quaternion, expected, atol=2e-16, rtol=0)
 
 
+# ------------------------------------------------------------------------ gyro timing
+@pytest.mark.parametrize("rate_hz", [5.0, 48.0, 400.0])
+def test_parabolic_interpolation_integrates_a_quadratic_rate_exactly(rate_hz: float) -> None:
+    """ω(t) = a + b t + c t² about a fixed axis: after the first two steps (the curvature
+    needs three samples) each step adds exactly ∫ω dt; the trapezoid errs by c h³/6."""
+    a, b, c = 0.3, 0.8, -0.25
+    t = 1.0 + np.arange(int(2.0 * rate_hz) + 1) / rate_hz
+    omega = a + b * t + c * t * t
+    angle = a * t + b * t ** 2 / 2 + c * t ** 3 / 3  # ∫ω dt
+    gyro = np.outer(omega, [0.0, 0.0, 1.0])
+    accel = np.tile([0.0, 0.0, G], (len(t), 1))
+    errors = {}
+    for interpolation in ("parabolic", "linear"):
+        p = EstimatorParameters(use_ekf=False, gyro_latency=0.0, gyro_interpolation=interpolation)
+        q = estimate_batch(t, gyro, accel, p).quaternions
+        yaw = np.unwrap(2.0 * np.arctan2(q[:, 3], q[:, 0]))
+        errors[interpolation] = np.abs((yaw - yaw[2]) - (angle - angle[2]))[2:].max()
+    assert errors["parabolic"] < 1e-12
+    assert errors["linear"] > 0.5 * abs(c) / (6.0 * rate_hz ** 3) * (len(t) - 3)
+
+
 # ------------------------------------------------------------------------ hot-path maths
 def test_scalar_helpers_equal_the_quaternion_module() -> None:
     for _ in range(200):

@@ -19,7 +19,7 @@ from attitude_estimator.data.estimates_csv import (
 )
 from attitude_estimator.data.recording import LoadError
 from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
-from attitude_estimator.evaluation import evaluate
+from attitude_estimator.evaluation import trial
 from attitude_estimator.evaluation.bag_summary import summarise
 
 BAGS = Path(__file__).resolve().parents[1] / "bags"
@@ -81,7 +81,7 @@ def test_summary_of_exact_estimates_scores_like_evaluate(tmp_path: Path, name: s
     batch = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters())
     _capture_like(tmp_path / "a.csv", rec.stamps_ns, batch.quaternions)
     text = summarise(tmp_path / "a.csv", BAGS / name, plot=tmp_path / "p.png")
-    expected = evaluate.evaluate_recording(rec, EstimatorParameters(), []).scores
+    expected = trial.evaluate_recording(rec, EstimatorParameters(), [], "auto").scores
     assert "100.0 % covered" in text
     assert f"{expected.inclination_rmse_deg:.3f} deg ({expected.scored_samples} samples)" in text
     assert ("PX4 EKF2" in text) == (rec.kind == "px4")

@@ -121,14 +121,19 @@ def test_synthetic_covariance_consistency_and_bias() -> None:
     ("exponential", quat.integrate_exponential_batch),
     ("first_order", quat.integrate_first_order_batch),
 ])
-def test_gyro_only_equals_quaternion_integration(integrator, reference) -> None:
+@pytest.mark.parametrize("sampling", ["instantaneous", "interval_mean"])
+def test_gyro_only_equals_quaternion_integration(integrator, reference, sampling) -> None:
+    """Step k integrates the mean of both ends' rates (instantaneous samples) or the rate of
+    sample k (interval means) over Δt_k = t_k − t_(k−1)."""
     t, g, a, _ = _synthetic_motion(seed=2, duration=10.0)
     t = t + np.random.default_rng(3).uniform(-2e-4, 2e-4, len(t))  # uneven steps
-    p = EstimatorParameters(use_ekf=False, integrator=integrator, gyro_latency=0.0)
+    p = EstimatorParameters(use_ekf=False, integrator=integrator, gyro_latency=0.0,
+                            gyro_sampling=sampling, gyro_interpolation="linear")
     res = estimate_batch(t, g, a, p)
     assert res.outcomes[0] is Outcome.INITIALISED
     q0 = res.quaternions[0]
-    expected = reference(q0, g[1:], np.diff(t))
+    rates = 0.5 * (g[:-1] + g[1:]) if sampling == "instantaneous" else g[1:]
+    expected = reference(q0, rates, np.diff(t))
     np.testing.assert_allclose(res.quaternions[1:], expected, atol=1e-12, rtol=0)
     assert res.gyro_biases[-1].tolist() == [0.0, 0.0, 0.0]
 
@@ -257,12 +262,10 @@ def test_non_finite_inputs_never_reach_the_state(bad: float, position: int) -> N
 
 
 @pytest.mark.parametrize(("sample", "outcome"), [
-    ((0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), Outcome.ACCEL_ZERO),
-    ((0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 1e-3), Outcome.ACCEL_ZERO),
-    ((0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 17 * G), Outcome.ACCEL_RANGE),
-    ((0.5, 36.0, 0.0, 0.0, 0.0, 0.0, G), Outcome.RATE_RANGE),
-    ((0.5, 21.0, 21.0, 21.0, 0.0, 0.0, G), Outcome.RATE_RANGE),  # |ω| = 36.4 rad/s
+    ((0.5, 400.0, 0.0, 0.0, 0.0, 0.0, G), Outcome.RATE_RANGE),  # 10 × max_rate: garbage
+    ((0.5, 0.0, 0.0, 400.0, 0.0, 0.0, G), Outcome.RATE_RANGE),
     ((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, G), Outcome.ZERO_STAMP),
+    ((-0.5, 0.0, 0.0, 0.0, 0.0, 0.0, G), Outcome.INVALID_STAMP),
 ])
 def test_rejections_are_counted_and_leave_the_state(sample, outcome) -> None:
     est = AttitudeEstimator()
@@ -275,21 +278,36 @@ def test_rejections_are_counted_and_leave_the_state(sample, outcome) -> None:
     assert est.counts[outcome.value] == 2
 
 
-def test_limits_are_inclusive_of_admissible_values() -> None:
-    est = AttitudeEstimator()
-    est.update(0.49, 0.0, 0.0, 0.0, 0.0, 0.0, G)
-    assert est.update(0.5, 20.0, 20.0, 20.0, 0.0, 0.0, G) is Outcome.USED  # |ω| = 34.6
-    assert est.update(0.501, 0.0, 0.0, 0.0, 0.0, 0.0, 15.9 * G) is Outcome.USED
+@pytest.mark.parametrize(("accel", "before_alignment"), [
+    ((0.0, 0.0, 0.0), Outcome.ACCEL_ZERO), ((0.0, 0.0, 1e-3), Outcome.ACCEL_ZERO),
+    ((0.0, 0.0, 17 * G), Outcome.ACCEL_RANGE), ((1e30, 0.0, 0.0), Outcome.ACCEL_RANGE),
+])
+def test_unusable_accelerometer_still_propagates_the_gyro(accel, before_alignment) -> None:
+    est = AttitudeEstimator(EstimatorParameters(gyro_latency=0.0))
+    assert est.update(0.5, 0.0, 0.0, 1.0, *accel) is before_alignment  # nothing to align with
+    est.update(0.51, 0.0, 0.0, 0.0, 0.0, 0.0, G)
+    assert est.update(0.61, 0.0, 0.0, 1.0, *accel) is Outcome.GYRO_ONLY
+    yaw = quat.to_euler(np.array(est.quaternion))[2]
+    assert yaw == pytest.approx(0.05, abs=1e-12)  # mean of both ends (0 and 1 rad/s) × 0.1 s
+    assert est.counts["gyro_only"] == 1
+
+
+def test_saturated_gyro_is_integrated_and_flagged() -> None:
+    """|ω| over max_rate (a 2000 °/s sensor at its limit on two axes) keeps turning."""
+    est = AttitudeEstimator(EstimatorParameters(gyro_latency=0.0, gyro_sampling="interval_mean"))
+    est.update(0.5, 0.0, 0.0, 0.0, 0.0, 0.0, G)
+    assert est.update(0.501, 0.0, 0.0, 36.0, 0.0, 0.0, G) is Outcome.GYRO_SATURATED
+    assert quat.to_euler(np.array(est.quaternion))[2] == pytest.approx(0.036, abs=1e-12)
 
 
 def test_batch_repeats_the_estimate_over_rejected_samples() -> None:
     t, g, a = _static(200)
     g[0] = np.nan  # nothing accepted yet → NaN row
-    a[100] = 0.0
+    g[100] = np.inf
     res = estimate_batch(t, g, a)
     assert res.outcomes[0] is Outcome.NON_FINITE and np.all(np.isnan(res.quaternions[0]))
     assert res.outcomes[1] is Outcome.INITIALISED
-    assert res.outcomes[100] is Outcome.ACCEL_ZERO
+    assert res.outcomes[100] is Outcome.NON_FINITE
     np.testing.assert_array_equal(res.quaternions[100], res.quaternions[99])
     assert np.all(np.isfinite(res.quaternions[1:]))
 
@@ -319,7 +337,9 @@ def test_backward_jump_resets_and_reinitialises() -> None:
     assert abs(est.gyro_bias[0]) > 0.005
     tilt = quat.from_euler(0.2, 0.0, 0.0)
     accel = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G]))
-    assert est.update(est.stamp - 1.5, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.RESET
+    back = est.stamp - 1.5
+    assert est.update(back, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.HELD  # one sample:
+    assert est.update(back + 0.0025, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.RESET  # a jump
     assert est.initialised
     np.testing.assert_allclose(est.quaternion, tilt, atol=1e-12)
     assert est.gyro_bias == (0.0, 0.0, 0.0)
@@ -331,12 +351,17 @@ def test_forward_gap_reinitialises_but_keeps_the_bias() -> None:
     bias = est.gyro_bias
     tilt = quat.from_euler(0.0, -0.3, 0.0)
     accel = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G]))
-    assert est.update(est.stamp + 0.2, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.GAP
+    ahead = est.stamp + 0.2
+    assert est.update(ahead, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.HELD
+    assert est.update(ahead + 0.0025, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.GAP
     roll, pitch, _ = quat.to_euler(np.array(est.quaternion))  # heading is kept (next test)
     np.testing.assert_allclose((roll, pitch), (0.0, -0.3), atol=1e-12)
     assert est.gyro_bias == bias
     assert est.counts["gap"] == 1
-    assert est.update(est.stamp + 0.09, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.USED
+    short = est.stamp + 0.09  # a short jump (< max_dt) is stepped across once confirmed
+    assert est.update(short, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.HELD
+    assert est.update(short + 0.0025, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.USED
+    assert est.counts["gap"] == 1
 
 
 def test_forward_gap_keeps_the_heading() -> None:
@@ -350,7 +375,8 @@ def test_forward_gap_keeps_the_heading() -> None:
     assert abs(yaw_before) > 0.9
     tilt = quat.from_euler(0.0, -0.3, 0.0)
     accel = quat.rotate(quat.conjugate(tilt), np.array([0.0, 0.0, G]))
-    assert est.update(t + 0.5, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.GAP
+    assert est.update(t + 0.5, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.HELD
+    assert est.update(t + 0.505, 0.0, 0.0, 0.0, *accel.tolist()) is Outcome.GAP
     roll, pitch, yaw = quat.to_euler(np.array(est.quaternion))
     assert np.isclose(yaw, yaw_before, atol=1e-12)
     assert np.isclose(pitch, -0.3, atol=1e-12) and np.isclose(roll, 0.0, atol=1e-12)

@@ -59,6 +59,8 @@ def clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def full_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """One `python -m attitude_estimator.evaluation.evaluate TRIAL --json --estimates --plot`."""
     out = tmp_path_factory.mktemp("full")
+    (out / "est").mkdir()
+    (out / "plots").mkdir()
     result = run_cli(TRIAL, "--json", out / "r.json", "--estimates", out / "est",
                      "--plot", out / "plots", ros_free=False)
     assert result.returncode == 0, result.stderr
@@ -163,20 +165,27 @@ def test_invalid_param_exits_2_with_message(clip: Path, param: str, words: list[
 def test_compare_adds_peers_side_by_side(clip: Path, tmp_path: Path) -> None:
     pytest.importorskip("vqf")
     pytest.importorskip("imufusion")
+    from attitude_estimator.core.parameters import EstimatorParameters
+
+    (tmp_path / "plots").mkdir()
     result = run_cli(clip, "--compare", "vqf,fusion", "--json", tmp_path / "r.json",
                      "--plot", tmp_path / "plots")
     assert result.returncode == 0, result.stderr
     document = json.loads((tmp_path / "r.json").read_text())
     entry = document["trials"]["clip_02"]
     (rec,) = loaders.load(clip)
+    treatment = peers.Treatment.of(EstimatorParameters())  # what evaluate gives every peer
+    assert document["peer_treatment"] == {"gyro_latency": treatment.latency,
+                                          "gyro_sampling": treatment.sampling}
     for name in ("vqf", "fusion"):
-        direct = metrics.evaluate_trial(peers.run_peer(name, rec), rec)
+        direct = metrics.evaluate_trial(peers.run_peer(name, rec, treatment), rec)
         assert entry["peers"][name]["inclination_rmse_deg"] == pytest.approx(
             direct.inclination_rmse_deg, abs=1e-9)
         assert document["peers_mean_inclination_rmse_deg"][name] == pytest.approx(
             direct.inclination_rmse_deg, abs=1e-9)
     header = next(line for line in result.stdout.splitlines() if line.startswith("trial"))
-    assert header.split()[2:] == ["ours", "vqf", "fusion"]
+    assert header.split()[2:] == ["ours", "vqf", "fusion", "lag[ms]"]
+    assert "peers, treated as ours: gyro_sampling = instantaneous" in result.stdout
 
 
 def test_missing_peer_library_is_a_clear_error(clip: Path) -> None:
@@ -191,9 +200,12 @@ def test_unknown_peer_exits_2(clip: Path) -> None:
     assert_one_line_error(run_cli(clip, "--compare", "vqf,kalman9000"), 2, "kalman9000")
 
 
-def test_missing_file_exits_1(tmp_path: Path) -> None:
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_missing_file_exits_1(tmp_path: Path, jobs: str) -> None:
     missing = tmp_path / "nope.hdf5"
-    assert_one_line_error(run_cli(missing, "--json", tmp_path / "r.json"), 1, str(missing))
+    result = run_cli(REPO / "bags" / "px4_sample_log_small", missing, "--json",
+                     tmp_path / "r.json", "--jobs", jobs)
+    assert_one_line_error(result, 1, str(missing))  # also from a worker process
     assert not (tmp_path / "r.json").exists()
 
 
@@ -217,6 +229,99 @@ def test_px4_bag_reports_roll_pitch(tmp_path: Path) -> None:
     combined = math.sqrt((entry["roll_rms_deg"] ** 2 + entry["pitch_rms_deg"] ** 2) / 2)
     assert entry["roll_pitch_rms_deg"] == pytest.approx(combined, rel=1e-6)
     assert "roll" in result.stdout and "px4_small" in result.stdout
+
+
+def _without_timing(document: dict) -> dict:
+    document = dict(document)
+    document.pop("throughput_samples_per_s")
+    return document
+
+
+def test_jobs_give_exactly_the_serial_result(clip: Path, tmp_path: Path) -> None:
+    """--jobs 2 (worker processes): the same table, JSON and estimates, byte for byte."""
+    bags = REPO / "bags"
+    small = bags / "px4_sample_log_small"
+    inputs = [clip, small, DATASETS / "px4" / "sample_appended_multiple.ulg",
+              small / "px4_sample_log_small.mcap"]  # the same name twice: renamed in order
+    runs = {}
+    for jobs in ("1", "2"):
+        out = tmp_path / f"jobs{jobs}"
+        out.mkdir()
+        result = run_cli(*inputs, "--jobs", jobs, "--compare", "madgwick", "--json",
+                         out / "r.json", "--estimates", out)
+        assert result.returncode == 0, result.stderr
+        table = [line for line in result.stdout.splitlines() if "throughput" not in line]
+        files = {p.name: p.read_bytes() for p in sorted(out.glob("*.csv"))}
+        runs[jobs] = (table, _without_timing(json.loads((out / "r.json").read_text())), files)
+    assert len(runs["1"][2]) == 4
+    assert list(runs["1"][1]["trials"]) == ["clip_02", "px4_sample_log_small",
+                                            "sample_appended_multiple", "px4_sample_log_small_2"]
+    assert runs["2"] == runs["1"]
+
+
+def test_decimate_evaluates_every_kth_sample(clip: Path, tmp_path: Path) -> None:
+    from attitude_estimator.core.parameters import EstimatorParameters
+    from attitude_estimator.evaluation.trial import evaluate_recording
+
+    result = run_cli(clip, "--decimate", "3", "--json", tmp_path / "r.json")
+    assert result.returncode == 0, result.stderr
+    document = json.loads((tmp_path / "r.json").read_text())
+    entry = document["trials"]["clip_02"]
+    (rec,) = loaders.load(clip)
+    direct = evaluate_recording(rec.decimate(3), EstimatorParameters(), [], "auto")
+    assert document["decimate"] == 3 and entry["samples"] == 4000 == len(rec) // 3
+    assert entry["inclination_rmse_deg"] == pytest.approx(
+        direct.scores.inclination_rmse_deg, abs=1e-12)
+    assert entry["scored_samples"] == direct.scores.scored_samples
+    assert "every 3th IMU sample" in result.stdout
+    assert_one_line_error(run_cli(clip, "--decimate", "0"), 2, "--decimate")
+
+
+def test_lag_removed_for_estimates_only(tmp_path: Path) -> None:
+    """PX4's EKF2 (an estimate) is shifted by its measured lag; BROAD's optical reference
+    (truth) is not, its lag (the IMU's delay) is only printed; overrides do what they say."""
+    from attitude_estimator.core.parameters import EstimatorParameters
+    from attitude_estimator.data.reference import shift_reference
+    from attitude_estimator.evaluation.lag import measure_lag
+
+    log = DATASETS / "px4" / "sample_appended_multiple.ulg"
+    docs = {}
+    for label, extra in {"auto": [], "off": ["--reference-lag", "0"],
+                         "fixed": ["--reference-lag", "3"],
+                         "truth": ["--reference-kind", "truth"]}.items():
+        result = run_cli(log, TRIAL, "--json", tmp_path / f"{label}.json", *extra)
+        assert result.returncode == 0, result.stderr
+        docs[label] = json.loads((tmp_path / f"{label}.json").read_text())["trials"]
+        if label == "auto":
+            assert "ground truth: not shifted; the gyro lags it by" in result.stdout
+    px4, broad = docs["auto"]["sample_appended_multiple"], docs["auto"][TRIAL.stem]
+    rec = loaders.load_file(log)
+    lag = measure_lag(rec, EstimatorParameters().gyro_sampling)
+    assert px4["reference_lag_ms"] == pytest.approx(lag.seconds * 1e3, abs=1e-12)
+    assert px4["reference_lag_removed_ms"] == px4["reference_lag_ms"] != 0.0
+    assert broad["reference_lag_ms"] < -1.0 and broad["reference_lag_removed_ms"] == 0.0
+    assert broad["inclination_rmse_deg"] == docs["off"][TRIAL.stem]["inclination_rmse_deg"]
+    from attitude_estimator.core.batch import estimate_batch
+
+    estimate = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters()).quaternions
+    shifted = metrics.evaluate_trial(estimate, shift_reference(rec, lag.seconds))
+    assert px4["roll_rms_deg"] == pytest.approx(shifted.roll_rms_deg, abs=1e-12)
+    assert docs["off"]["sample_appended_multiple"]["reference_lag_removed_ms"] == 0.0
+    assert docs["off"]["sample_appended_multiple"]["roll_rms_deg"] != px4["roll_rms_deg"]
+    for trial in ("sample_appended_multiple", TRIAL.stem):  # a fixed shift applies to all
+        assert docs["fixed"][trial]["reference_lag_removed_ms"] == pytest.approx(3.0)
+    assert docs["truth"]["sample_appended_multiple"]["reference_lag_removed_ms"] == 0.0
+    assert docs["truth"]["sample_appended_multiple"]["kind"] == "truth"
+    assert_one_line_error(run_cli(log, "--reference-lag", "soon"), 2, "--reference-lag")
+
+
+@pytest.mark.parametrize("option", ["--plot", "--estimates", "--json"])
+def test_output_into_a_missing_folder_is_refused(clip: Path, tmp_path: Path, option: str
+                                                 ) -> None:
+    target = tmp_path / "missing" / ("r.json" if option == "--json" else "")
+    result = run_cli(clip, option, target)
+    assert_one_line_error(result, 1, option, "no such folder")
+    assert not (tmp_path / "missing").exists() and result.stdout == ""  # refused before work
 
 
 # --- peers: conventions checked at rest and while tumbling ---------------------------------

@@ -181,3 +181,48 @@ def test_executor_period_spaces_the_executor_work(harness_factory) -> None:
     assert 1 <= len(ours) <= allowed
     loop.destroy()
     executor.shutdown()
+
+
+def test_queued_imu_and_magnetometer_are_taken_in_stamp_order(harness_factory) -> None:
+    """After a stall, IMU and magnetometer messages wait together: FastLoop hands them to the
+    node merged by stamp (as the offline tools do), so every field sample is matched (none is
+    stale because the IMU ran ahead, none ahead because the field came first); the plain
+    executor path serves one subscription after the other (printed for comparison)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import MagneticField
+    from test_drop_in import magnetic_field
+
+    def burst(path: str) -> dict[str, int]:
+        h = harness_factory([Parameter("use_mag", value=True)],
+                            add_node_to_executor=path == "executor")
+        mag = h.peer.create_publisher(MagneticField, "imu/mag", QoSProfile(
+            depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+        assert h.wait_for(lambda: mag.get_subscription_count() >= 1)
+        stream = still(T0_NS, 1.0)
+        for k, s in enumerate(stream):  # a 1 s burst, nobody taking it yet
+            h.send([s])
+            if k % 4 == 0:
+                mag.publish(magnetic_field(s.stamp_ns, math.radians(30.0)))
+
+        def all_taken() -> bool:
+            c = h.node.counts
+            return c["mag_received"] == len(stream) // 4 and c["received"] == len(stream)
+
+        if path == "fast_loop":
+            loop, executor = fast_loop(h)
+            assert spin_until(h.executor, lambda: loop.spin_once(0.01) >= 0 and all_taken(),
+                              15.0)
+            loop.destroy()
+            executor.shutdown()
+        else:
+            assert h.wait_for(all_taken)
+        c = h.node.counts
+        return {k: c[k] for k in ("mag_used", "mag_learning", "mag_stale", "mag_ahead",
+                                  "mag_no_estimate")}
+
+    results = {path: burst(path) for path in ("fast_loop", "executor")}
+    print(f"burst of 200 IMU + 50 magnetometer messages: {results}")
+    fast = results["fast_loop"]
+    assert fast["mag_stale"] == fast["mag_ahead"] == 0
+    assert fast["mag_used"] + fast["mag_learning"] + fast["mag_no_estimate"] == 50
+    assert fast["mag_used"] >= 20  # after mag_min_undisturbed_time (0.5 s) of learning

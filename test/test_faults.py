@@ -18,13 +18,13 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
-import pytest
 from conftest import spin_until
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import QuaternionStamped
+from imu_source import ImuTemplates  # bench/ is on sys.path (conftest.py)
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -32,8 +32,6 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
-from imu_source import ImuTemplates  # noqa: E402
 
 RATE_HZ = 200.0
 INPUT = "attitude_estimator: IMU input"
@@ -44,7 +42,7 @@ def node_command() -> list[str]:
     script = ROOT / ".venv" / "bin" / "attitude_estimator"
     if script.exists():
         return [str(script)]
-    return [sys.executable, "-m", "attitude_estimator.ros.node"]
+    return [sys.executable, "-m", "attitude_estimator.ros.run"]
 
 
 def inclination_deg(msg: QuaternionStamped) -> float:
@@ -64,7 +62,7 @@ class Rig:
     def __init__(self, peer: object, tmp: Path) -> None:
         n = next(_ids)
         self.namespace = f"/faults{n}"
-        self.frame_id = f"imu_fault{n}"  # diagnostics hardware_id: tells our node apart
+        self.frame_id = f"imu_fault_{n}_a"  # diagnostics hardware_id: tells our node apart
         self.peer = peer
         self.log = tmp / "node.log"
         self.executor = SingleThreadedExecutor()
@@ -84,7 +82,8 @@ class Rig:
         self.sent = 0
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        self.diagnostics += [s for s in msg.status if s.hardware_id == self.frame_id]
+        # ours: the node reports the frame it locked onto (this rig's frames all start so)
+        self.diagnostics += [s for s in msg.status if s.hardware_id.startswith(self.frame_id)]
 
     # ------------------------------------------------------------------ node process
     def start_node(self, *params: str) -> None:
@@ -191,22 +190,6 @@ class Rig:
             self.peer.destroy_subscription(sub)
         self.peer.destroy_publisher(self.publisher)
         self.executor.remove_node(self.peer)
-
-
-@pytest.fixture(scope="module")
-def peer(rclpy_context) -> Iterator[object]:
-    import rclpy
-
-    node = rclpy.create_node("fault_peer")
-    yield node
-    node.destroy_node()
-
-
-@pytest.fixture
-def rig(peer, tmp_path) -> Iterator[Rig]:
-    r = Rig(peer, tmp_path)
-    yield r
-    r.close()
 
 
 class Clock:

@@ -159,3 +159,52 @@ def test_missing_format_library_is_a_load_error(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setitem(sys.modules, "pyulog", None)  # import pyulog now raises ImportError
     with pytest.raises(LoadError, match=r"sample_log_small\.ulg: cannot read a PX4 \.ulg log"):
         loaders.load(PX4_LOG)
+
+
+def test_broad_magnetometer_in_tesla_with_the_imu(tmp_path: Path) -> None:
+    (rec,) = loaders.load(TRIAL)
+    with h5py.File(TRIAL, "r") as f:
+        np.testing.assert_array_equal(rec.mag, np.asarray(f["imu_mag"]) * 1e-6)
+    assert rec.mag_stamps_ns is None  # sampled with the IMU
+    write_trial(tmp_path / "no_mag.hdf5")  # the magnetometer is optional
+    assert loaders.load(tmp_path / "no_mag.hdf5")[0].mag is None
+
+
+def test_decimate_keeps_every_kth_sample_and_what_belongs_to_it() -> None:
+    (rec,) = loaders.load(TRIAL)
+    third = rec.decimate(3)
+    for field in ("stamps", "gyro", "accel", "reference", "movement", "mag"):
+        np.testing.assert_array_equal(getattr(third, field), getattr(rec, field)[::3])
+    assert third.rate_hz == pytest.approx(RATE / 3) and len(third) == -(-len(rec) // 3)
+    assert rec.decimate(1) is rec
+    with pytest.raises(ValueError):
+        rec.decimate(0)
+    log = loaders.load_file(PX4_LOG).decimate(2)  # streams at their own stamps stay whole
+    full = loaders.load_file(PX4_LOG)
+    np.testing.assert_array_equal(log.stamps_ns, full.stamps_ns[::2])
+    np.testing.assert_array_equal(log.reference, full.reference[::2])
+    np.testing.assert_array_equal(log.reference_samples, full.reference_samples)
+    np.testing.assert_array_equal(log.mag_stamps_ns, full.mag_stamps_ns)
+
+
+def test_options_choose_the_topics_of_bags_only(tmp_path: Path) -> None:
+    bag = BAGS / "px4_sample_log_small"
+    calls = []
+    options = loaders.LoadOptions(reference_topic="/imu/data_raw",
+                                  progress=lambda done, total: calls.append((done, total)))
+    with pytest.raises(LoadError, match="reference topic /imu/data_raw holds no orientation"):
+        loaders.load_file(bag, options)
+    from attitude_estimator.data.bags import message_counts
+
+    counts = message_counts(bag)  # the IMU is also the (chosen) reference topic: read once
+    assert calls and calls[-1][1] == counts["/imu/data_raw"] + counts["/imu/mag"]
+    assert sum(done for done, _ in calls) == calls[-1][1]  # every message counted once
+    plain = loaders.load_file(TRIAL, options)  # not a bag: options do not apply
+    assert plain.kind == "broad"
+
+
+def test_expand_lists_a_folder_and_keeps_a_file() -> None:
+    assert loaders.expand(TRIAL) == [TRIAL]
+    members = loaders.expand(BAGS)
+    assert [m.name for m in members] == sorted(p.name for p in BAGS.iterdir() if p.is_dir())
+    assert loaders.expand(BAGS / "px4_sample_log_small") == [BAGS / "px4_sample_log_small"]

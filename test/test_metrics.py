@@ -134,3 +134,12 @@ def test_shape_mismatch_and_missing_reference_raise() -> None:
     rec.reference = None
     with pytest.raises(ValueError):
         metrics.evaluate_trial(np.tile(quat.IDENTITY, (3, 1)), rec)
+
+
+@pytest.mark.parametrize(("kind", "has_roll_pitch"), [("px4", True), ("estimate", True),
+                                                      ("broad", False), ("truth", False)])
+def test_roll_pitch_reported_for_estimate_references(kind: str, has_roll_pitch: bool) -> None:
+    reference = random_orientations(30)
+    estimate = quat.multiply(world_rotation([1, 0, 0], 0.01, 30), reference)
+    scores = metrics.evaluate_trial(estimate, recording(reference, kind=kind))
+    assert (scores.roll_rms_deg is not None) == has_roll_pitch

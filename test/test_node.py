@@ -36,8 +36,13 @@ from attitude_estimator.data.ros_convention import (
     stamp_to_nanoseconds,
     stamp_to_seconds,
 )
+from attitude_estimator.ros.imu_output import COVARIANCE_REFRESH
 from attitude_estimator.ros.node import AttitudeEstimatorNode
-from attitude_estimator.ros.node_parameters import config_yaml, parameter_declarations
+from attitude_estimator.ros.node_parameters import (
+    config_yaml,
+    parameter_declarations,
+    parameters_table,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 G = 9.81
@@ -195,7 +200,9 @@ def make_harness(overrides: Iterable[Parameter] = (), reliable_input: bool = Tru
     peer.create_subscription(Imu, "imu/data", h.imus.append, out_qos)
     peer.create_subscription(DiagnosticArray, "/diagnostics", h.diagnostics.append, 50)
     assert h.wait_for(lambda: h.publisher.get_subscription_count() >= 1
-                      and node.attitude_publisher.get_subscription_count() >= 1, 15.0)
+                      and node.attitude_publisher.get_subscription_count() >= 1
+                      and (node.imu_output is None
+                           or node.imu_output.publisher.get_subscription_count() >= 1), 15.0)
     return h
 
 
@@ -231,43 +238,44 @@ def test_ned_world_frame_at_rest(harness_factory) -> None:
     assert angle_between_deg(xyzw_to_wxyz(h.attitudes[-1].quaternion), ned_from_enu) < 0.5
 
 
-BAD_INPUTS = {
-    "non_finite": [Sample(0, gyro=(math.nan, 0.0, 0.0)), Sample(0, accel=(0.0, math.inf, G)),
-                   Sample(0, accel=(-math.inf, 0.0, math.nan))],
-    "accel_zero": [Sample(0, accel=(0.0, 0.0, 0.0))],
-    "accel_range": [Sample(0, accel=(0.0, 0.0, 17 * G)), Sample(0, accel=(1e6, 0.0, 0.0))],
-    "rate_range": [Sample(0, gyro=(0.0, 0.0, 36.0)), Sample(0, gyro=(1e6, 1e6, 1e6))],
-    "no_gyro": [Sample(0, gyro_cov0=-1.0)],
-}
+BAD_INPUTS = [
+    Sample(0, gyro=(math.nan, 0.0, 0.0)), Sample(0, accel=(0.0, math.inf, G)),
+    Sample(0, accel=(-math.inf, 0.0, math.nan)), Sample(0, accel=(0.0, 0.0, 0.0)),
+    Sample(0, accel=(0.0, 0.0, 17 * G)), Sample(0, accel=(1e6, 0.0, 0.0)),
+    Sample(0, gyro=(0.0, 0.0, 36.0)), Sample(0, gyro=(1e6, 1e6, 1e6)),
+    Sample(0, gyro_cov0=-1.0),
+]
+"""Non-finite values, zero or out-of-range acceleration, out-of-range rates, no gyro: what the
+core makes of each (rejected, or gyro only) is the offline estimator's verdict."""
 
 
 def test_every_bad_input_is_rejected_and_counted(harness_factory) -> None:
+    """Every bad sample gets the offline estimator's verdict, counted under the same reason;
+    only accepted samples are published, and the node never published a bad value."""
     h = harness_factory()
     good = still(T0_NS, 0.5)
     t = next_ns(good)
-    bad: list[Sample] = []
-    expected: dict[str, int] = {}
-    for reason, samples in BAD_INPUTS.items():
-        for s in samples:
-            bad.append(Sample(t, s.gyro, s.accel, s.gyro_cov0))
-            t += STEP_NS
-        expected[reason] = len(samples)
+    bad = []
+    for s in BAD_INPUTS:
+        bad.append(Sample(t, s.gyro, s.accel, s.gyro_cov0))
+        t += STEP_NS
     # stamp problems: zero stamp, a repeated stamp, a small backward step (< threshold)
-    bad.append(Sample(0))
-    bad.append(Sample(good[-1].stamp_ns))
-    bad.append(Sample(good[-1].stamp_ns - 10 * STEP_NS))
-    expected["zero_stamp"] = 1
-    expected["stale_stamp"] = 2
+    bad += [Sample(0), Sample(good[-1].stamp_ns), Sample(good[-1].stamp_ns - 10 * STEP_NS)]
     after = still(t, 0.5)
     stream = good + bad + after
     h.send(stream)
     h.wait_processed(len(stream))
+    offline = AttitudeEstimator(h.node.estimator_parameters)
+    accepted = [s for s in stream if s.gyro_cov0 != -1.0 and offline_update(offline, s)]
     counts = h.node.counts
-    for reason, n in expected.items():
-        assert counts[reason] == n, (reason, counts)
-    assert counts["rejected"] == len(bad)
-    assert counts["published"] == len(good) + len(after)
-    assert {stamp_ns(m) for m in h.attitudes} == {s.stamp_ns for s in good + after}
+    for reason, n in offline.counts.items():
+        assert counts[reason] == n, (reason, counts, offline.counts)
+    assert counts["no_gyro"] == 1
+    for reason in ("non_finite", "zero_stamp", "stale_stamp"):
+        assert counts[reason] > 0, reason
+    assert counts["rejected"] == len(stream) - len(accepted)
+    assert counts["published"] == len(accepted)
+    assert [stamp_ns(m) for m in h.attitudes] == [s.stamp_ns for s in accepted]
     assert all(is_unit_finite(m.quaternion) for m in h.attitudes)
     assert inclination_deg(xyzw_to_wxyz(h.attitudes[-1].quaternion)) < 0.5
     assert counts["reset"] == 0 and counts["gap"] == 0 and counts["initialised"] == 1
@@ -294,8 +302,11 @@ def test_backward_time_jump_resets_and_gap_reinitialises(harness_factory) -> Non
     h.wait_processed(len(stream))
     counts = h.node.counts
     assert counts["reset"] == 1 and counts["gap"] == 1 and counts["initialised"] == 1
-    assert counts["published"] == len(stream)
-    assert [stamp_ns(m) for m in h.attitudes] == [s.stamp_ns for s in stream]
+    offline = AttitudeEstimator(h.node.estimator_parameters)
+    accepted = [s for s in stream if offline_update(offline, s)]
+    assert len(accepted) >= len(stream) - 2  # at most the first sample of each jump held
+    assert counts["published"] == len(accepted)
+    assert [stamp_ns(m) for m in h.attitudes] == [s.stamp_ns for s in accepted]
 
 
 def test_runtime_parameter_change_applies_and_invalid_is_refused(harness_factory) -> None:
@@ -343,33 +354,57 @@ def test_runtime_parameter_change_applies_and_invalid_is_refused(harness_factory
     assert [xyzw(m.quaternion) for m in h.attitudes[len(first):]] == expected[::2]
 
 
-@pytest.mark.parametrize("world_frame", ["enu", "ned"])
-def test_publish_imu_carries_the_filter_orientation(harness_factory, world_frame: str) -> None:
-    """imu/data = the input with orientation and orientation_covariance of the estimator
-    after that very sample (an offline estimator fed the same samples, compared exactly);
-    everything else of the input unchanged."""
-    h = harness_factory([Parameter("publish_imu", value=True),
-                         Parameter("world_frame", value=world_frame)])
+def yaw_rotated(xyzw_: tuple[float, ...], yaw: float) -> tuple[float, ...]:
+    """R_z(yaw) ⊗ q in ROS order, via the core's quaternion algebra."""
+    x, y, z, w = xyzw_
+    r = quat.multiply((math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)), (w, x, y, z))
+    return tuple(float(v) for v in (r[1], r[2], r[3], r[0]))
+
+
+@pytest.mark.parametrize(("world_frame", "frame_id", "stddev", "yaw_offset"), [
+    ("enu", "", 0.0, 0.0), ("ned", "", 0.0, 0.0), ("enu", "base_imu", 0.01, math.pi / 2)],
+    ids=["enu", "ned", "frame_id-stddev-yaw_offset"])
+def test_publish_imu_carries_the_filter_orientation(harness_factory, world_frame: str,
+                                                    frame_id: str, stddev: float,
+                                                    yaw_offset: float) -> None:
+    """imu/data (on by default) = the input with the published orientation (an offline
+    estimator fed the same samples, rotated by yaw_offset, compared exactly) and the
+    estimator's covariance (+ orientation_stddev² on the diagonal), evaluated every
+    COVARIANCE_REFRESH s of stamps; rates, accelerations and their covariances unchanged."""
+    h = harness_factory([Parameter("world_frame", value=world_frame),
+                         Parameter("frame_id", value=frame_id),
+                         Parameter("orientation_stddev", value=stddev),
+                         Parameter("yaw_offset", value=yaw_offset)])
     offline = AttitudeEstimator(h.node.estimator_parameters)
     level = still(T0_NS, 0.2)
     stream = level + roll_rotation(next_ns(level), 0.5, 0.5)
     h.send(stream)
     h.wait_processed(len(stream))
     assert h.wait_for(lambda: len(h.imus) == len(stream))
-    for imu, att, s in zip(h.imus, h.attitudes, stream, strict=True):
+    evaluated_at, expected = -math.inf, None
+    for k, (imu, att, s) in enumerate(zip(h.imus, h.attitudes, stream, strict=True)):
         assert offline_update(offline, s)
         assert stamp_ns(imu) == stamp_ns(att) == s.stamp_ns
-        assert xyzw(imu.orientation) == xyzw(att.quaternion) == quaternion_to_ros(
-            offline.quaternion)
-        expected = tuple(float(v) for v in offline.covariance().reshape(9))
-        assert tuple(imu.orientation_covariance) == expected
+        orientation = yaw_rotated(quaternion_to_ros(offline.quaternion), yaw_offset)
+        assert xyzw(imu.orientation) == xyzw(att.quaternion)
+        assert xyzw(att.quaternion) == (pytest.approx(orientation, abs=1e-15) if yaw_offset
+                                        else orientation)
+        t = stamp_to_seconds(*nanoseconds_to_stamp(s.stamp_ns))
+        if k == 0 or not evaluated_at <= t < evaluated_at + COVARIANCE_REFRESH:
+            evaluated_at = t
+            expected = [float(v) for v in offline.covariance().reshape(9)]
+            for i in (0, 4, 8):
+                expected[i] += stddev * stddev
+        assert tuple(imu.orientation_covariance) == tuple(expected)
         sent = imu_message(s)
-        assert (imu.header, imu.angular_velocity, imu.linear_acceleration) == (
-            sent.header, sent.angular_velocity, sent.linear_acceleration)
+        assert imu.header.stamp == sent.header.stamp
+        assert imu.header.frame_id == (frame_id or sent.header.frame_id)
+        assert (imu.angular_velocity, imu.linear_acceleration) == (
+            sent.angular_velocity, sent.linear_acceleration)
         for name in ("angular_velocity_covariance", "linear_acceleration_covariance"):
             assert tuple(getattr(imu, name)) == tuple(getattr(sent, name)), name
     covariances = {tuple(m.orientation_covariance) for m in h.imus}
-    assert len(covariances) > 10  # the covariance evolves: each message carries its own
+    assert len(covariances) > 10  # the covariance evolves
     # switched off at runtime: no more imu/data
     (result,) = h.set_parameters(Parameter("publish_imu", value=False))
     assert result.successful
@@ -434,6 +469,13 @@ def test_config_yaml_lists_every_parameter_with_its_default() -> None:
         lines = text.splitlines()
         i = next(k for k, line in enumerate(lines) if line.strip().startswith(f"{name}:"))
         assert lines[i - 1].strip().startswith("#"), name
+
+
+def test_readme_parameter_table_is_current() -> None:
+    """The README's Parameters table is the generated one."""
+    table = parameters_table()
+    assert table in (ROOT / "README.md").read_text(), (
+        "regenerate: python -m attitude_estimator.ros.node_parameters --table")
 
 
 def test_params_file_loads_and_descriptors_carry_ranges(rclpy_context, tmp_path) -> None:

@@ -2,7 +2,7 @@
 
 Black-box: the test only publishes ``sensor_msgs/Imu`` (best effort, as an IMU driver does)
 and ``/clock``, calls the parameter services and reads ``/attitude`` and ``/diagnostics``; the
-process runs :func:`attitude_estimator.ros.node.main` (the fast loop).
+process runs :func:`attitude_estimator.ros.run.main` (the fast loop).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import spin_until
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
@@ -249,16 +249,19 @@ clock the node used."""
 
 
 @pytest.mark.parametrize(("when", "clock"), [("at_start", False), ("at_start", True),
-                                             ("at_runtime", True)],
-                         ids=["at_start-no_clock", "at_start-clock", "at_runtime-clock"])
+                                             ("at_runtime", False), ("at_runtime", True)],
+                         ids=["at_start-no_clock", "at_start-clock", "at_runtime-no_clock",
+                              "at_runtime-clock"])
 def test_diagnostics_keep_coming_with_use_sim_time(run_estimator, when: str, clock: bool) -> None:
     """use_sim_time:=true (at start or set at runtime), with or without a /clock publisher:
     /diagnostics still arrive every diagnostics_period, stamped with the node's (simulated)
-    clock: 0 while no /clock message arrived, the published sim time once one did."""
+    clock: 0 while no /clock message arrived, the published sim time once one did; the IMU is
+    used and the stale-input WARN comes when it stops; set back to false at runtime, the
+    stamps are the wall clock's again."""
     namespace = f"/sim{next(_counter)}"
     frame_id = f"sim_imu{next(_counter)}"  # the diagnostics' hardware_id: only our node's
     args = ["--ros-args", "-r", f"__ns:={namespace}", "-p", "diagnostics_period:=0.2",
-            "-p", f"frame_id:={frame_id}"]
+            "-p", f"frame_id:={frame_id}", "-p", "stale_input_timeout:=0.5"]
     if when == "at_start":
         args += ["-p", "use_sim_time:=true"]
     process, peer = run_estimator(args, namespace)
@@ -272,38 +275,50 @@ def test_diagnostics_keep_coming_with_use_sim_time(run_estimator, when: str, clo
             msg.clock.sec, msg.clock.nanosec = nanoseconds_to_stamp(SIM_T0_NS + elapsed_ns)
             clock_publisher.publish(msg)
 
-    def stamps() -> list[int]:
-        return [stamp_ns(a) for a in peer.diagnostics
-                if any(s.hardware_id == frame_id for s in a.status)]
+    def ours() -> list:
+        return [(stamp_ns(a), s) for a in peer.diagnostics for s in a.status
+                if s.hardware_id == frame_id and s.name == "attitude_estimator: IMU input"]
 
-    def wait_for_stamps(predicate, count: int, timeout: float = 15.0) -> bool:
-        """Spin (publishing /clock at ~100 Hz) until ``count`` of our diagnostics arrived
-        whose stamp satisfies ``predicate``."""
+    def wait_for_statuses(predicate, count: int, timeout: float = 15.0) -> bool:
+        """Spin (publishing /clock at ~100 Hz) until ``count`` of our IMU-input statuses
+        arrived for which ``predicate(stamp, status)`` holds."""
         deadline = time.monotonic() + timeout
-        while sum(1 for t in stamps() if predicate(t)) < count:
+        while sum(1 for t, st in ours() if predicate(t, st)) < count:
             if time.monotonic() > deadline:
                 return False
             publish_clock()
             peer.executor.spin_once(timeout_sec=0.01)
         return True
 
-    def wall(t: int) -> bool:
+    def wall(t: int, _=None) -> bool:
         return abs(t - time.time_ns()) < 60 * 1_000_000_000
 
-    def simulated(t: int) -> bool:  # the published clock, not the wall clock
+    def simulated(t: int, _=None) -> bool:  # the published clock, not the wall clock
         return SIM_T0_NS <= t <= SIM_T0_NS + round((time.monotonic() - started + 1) * 1e9)
 
-    if when == "at_runtime":
-        assert wait_for_stamps(wall, 1), stamps()
+    def set_use_sim_time(value: bool) -> None:
         client = peer.node.create_client(SetParameters,
                                          f"{namespace}/attitude_estimator/set_parameters")
         assert client.wait_for_service(timeout_sec=10.0)
         future = client.call_async(SetParameters.Request(
-            parameters=[Parameter("use_sim_time", value=True).to_parameter_msg()]))
+            parameters=[Parameter("use_sim_time", value=value).to_parameter_msg()]))
         assert spin_until(peer.executor, future.done, 10.0)
         assert future.result().results[0].successful
-    expected = simulated if clock else (lambda t: t == 0)  # sim time without /clock: 0
-    assert wait_for_stamps(expected, 3), (
-        f"no /diagnostics on the {'simulated' if clock else 'unset sim'} clock: {stamps()}")
+        peer.node.destroy_client(client)
+
+    if when == "at_runtime":
+        assert wait_for_statuses(wall, 1), ours()
+        set_use_sim_time(True)
+    on_sim_clock = simulated if clock else (lambda t, _=None: t == 0)  # no /clock: 0
+    assert wait_for_statuses(on_sim_clock, 3), (
+        f"no /diagnostics on the {'simulated' if clock else 'unset sim'} clock: {ours()}")
+    stream = grid(T0_NS, 0.5)  # the IMU is used in sim time, and its stopping is noticed
+    peer.send_paced(stream, 200)
+    assert peer.wait_for_stamp(stream[-1].stamp_ns)
+    assert wait_for_statuses(lambda t, st: on_sim_clock(t) and st.level == DiagnosticStatus.WARN
+                             and "no IMU message for" in st.message, 1), ours()[-3:]
+    if when == "at_runtime":  # and back to the wall clock
+        set_use_sim_time(False)
+        assert wait_for_statuses(wall, 3 + sum(1 for t, _ in ours() if wall(t))), ours()[-3:]
     assert process.proc.poll() is None, process.stderr
     assert process.stop(signal.SIGINT) == 0, process.stderr

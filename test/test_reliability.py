@@ -34,13 +34,13 @@ from sensor_msgs.msg import Imu
 from attitude_estimator.core.estimator import AttitudeEstimator
 from attitude_estimator.core.outcome import REJECTION_REASONS, Outcome
 from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.ros.diagnostics import REASONS
 from attitude_estimator.ros.node import AttitudeEstimatorNode
 
 G = 9.80665
 RATE_HZ = 200.0
 BAD = [math.nan, math.inf, -math.inf, 1e30, -1e30, 1e308, 5e-324, -5e-324, 1e-310, 0.0, -0.0]
-REJECTIONS = {Outcome.NON_FINITE, Outcome.ACCEL_ZERO, Outcome.ACCEL_RANGE, Outcome.RATE_RANGE,
-              Outcome.STALE_STAMP, Outcome.ZERO_STAMP}
+REJECTIONS = {Outcome(r) for r in REJECTION_REASONS}
 
 weird = st.one_of(st.sampled_from(BAD), st.floats(allow_nan=True, allow_infinity=True))
 # corrupted beyond any physical reading: non-finite, huge, subnormal, zero
@@ -199,10 +199,10 @@ def _level(est: AttitudeEstimator, t: float, n: int = 20) -> float:
     ("index", "value", "reason"),
     [(i, v, Outcome.NON_FINITE) for i in range(6) for v in (math.nan, math.inf, -math.inf)]
     + [(i, 1e30, Outcome.RATE_RANGE) for i in range(3)]
-    + [(i, -1e30, Outcome.ACCEL_RANGE) for i in range(3, 6)],
+    + [(i, -1e30, Outcome.GYRO_ONLY) for i in range(3, 6)],  # the gyro part still propagates
 )
-def test_each_corrupted_field_is_rejected_with_its_reason(index: int, value: float,
-                                                          reason: Outcome) -> None:
+def test_each_corrupted_field_is_handled_with_its_reason(index: int, value: float,
+                                                         reason: Outcome) -> None:
     est = AttitudeEstimator(EstimatorParameters())
     t = _level(est, 10.0) + 1.0 / RATE_HZ
     values = [0.0, 0.0, 0.0, 0.0, 0.0, G]
@@ -213,11 +213,13 @@ def test_each_corrupted_field_is_rejected_with_its_reason(index: int, value: flo
 
 @pytest.mark.parametrize("accel", [(0.0, 0.0, 0.0), (5e-324, 0.0, 0.0), (1e-310, -1e-310, 0.0),
                                    (-0.0, 0.0, -0.0)])
-def test_zero_and_subnormal_accel_rejected(accel: tuple[float, float, float]) -> None:
+def test_zero_and_subnormal_accel_is_gyro_only(accel: tuple[float, float, float]) -> None:
+    """A zero specific force (free fall, broken sensor) cannot align the filter, but once
+    aligned the sample still propagates with its gyro."""
     est = AttitudeEstimator(EstimatorParameters())
-    assert feed(est, 1.0, 0.0, 0.0, 0.0, *accel) is Outcome.ACCEL_ZERO  # before init too
+    assert feed(est, 1.0, 0.0, 0.0, 0.0, *accel) is Outcome.ACCEL_ZERO  # nothing to align
     t = _level(est, 2.0) + 1.0 / RATE_HZ
-    assert feed(est, t, 0.0, 0.0, 0.0, *accel) is Outcome.ACCEL_ZERO
+    assert feed(est, t, 0.0, 0.0, 0.0, *accel) is Outcome.GYRO_ONLY
 
 
 @pytest.mark.parametrize("stamp", [math.nan, math.inf, -math.inf])
@@ -244,18 +246,21 @@ def test_small_backward_step_and_identical_stamp_are_stale(back: float) -> None:
 
 @pytest.mark.parametrize("back", [1.001, 2.0, 10.0])
 def test_large_backward_jump_resets(back: float) -> None:
+    """The first stamp of the jump is held; the next one, continuing from it, confirms."""
     est = AttitudeEstimator(EstimatorParameters())
     t = _level(est, 20.0)
-    assert feed(est, t - back, 0.0, 0.0, 0.0, 0.0, 0.0, G) is Outcome.RESET
-    assert recover(est, t - back) < 1.0
+    assert feed(est, t - back, 0.0, 0.0, 0.0, 0.0, 0.0, G) is Outcome.HELD
+    assert feed(est, t - back + 1.0 / RATE_HZ, 0.0, 0.0, 0.0, 0.0, 0.0, G) is Outcome.RESET
+    assert recover(est, t - back + 1.0 / RATE_HZ) < 1.0
 
 
 @pytest.mark.parametrize("gap", [0.11, 1.0, 1e3, 1e9])
 def test_forward_gap_reinitialises(gap: float) -> None:
     est = AttitudeEstimator(EstimatorParameters())
     t = _level(est, 20.0)
-    assert feed(est, t + gap, 0.0, 0.0, 0.0, 0.0, 0.0, G) is Outcome.GAP
-    assert recover(est, t + gap) < 1.0
+    assert feed(est, t + gap, 0.0, 0.0, 0.0, 0.0, 0.0, G) is Outcome.HELD
+    assert feed(est, t + gap + 1.0 / RATE_HZ, 0.0, 0.0, 0.0, 0.0, 0.0, G) is Outcome.GAP
+    assert recover(est, t + gap + 1.0 / RATE_HZ) < 1.0
 
 
 def test_huge_negative_dt_stream_recovers() -> None:
@@ -377,7 +382,7 @@ def check_node_counts(node: object, sent: int) -> None:
     c = node.counts
     assert c["received"] == sent
     assert c["invalid_output"] == 0
-    assert c["rejected"] == sum(c[r] for r in REJECTION_REASONS)
+    assert c["rejected"] == sum(c[r] for r in REASONS)
     assert c["received"] == c["published"] + c["rejected"], c
     for outcome, n in node.estimator.counts.items():
         assert c[outcome] == n
@@ -387,19 +392,29 @@ def check_node_counts(node: object, sent: int) -> None:
     HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(specs=st.lists(imu_spec(), max_size=40))
 def test_node_message_path_fuzzed(estimator_node_factory, specs: list) -> None:
-    node = estimator_node_factory()
+    """Garbage, truncations, every frame_id: no exception, every output valid, every message
+    counted once under its reason; the first accepted message's frame_id locks the source
+    (the others are other_source; source_timeout is long here)."""
+    node = estimator_node_factory(parameter_overrides=[Parameter("source_timeout",
+                                                                 value=3600.0)])
     recorder = _Recorder(node.attitude_publisher)
     node.attitude_publisher = recorder
     clock_ns = 1_000_000_000_000
-    expected = {"malformed": 0, "no_gyro": 0}
+    expected = {"malformed": 0, "no_gyro": 0, "other_source": 0}
+    locked = None
     for spec in specs:
         clock_ns = max(1, clock_ns + round(spec["step"] * 1e9))
         buf = imu_bytes(spec, clock_ns)
         if spec["corrupt"] is not None:
             expected["malformed"] += 1
+        elif locked is not None and spec["frame_id"] != locked:
+            expected["other_source"] += 1
         elif spec["gyro_covariance"][0] == -1.0:
             expected["no_gyro"] += 1
+        published = len(recorder.buffers)
         node.process_imu_bytes(buf)
+        if locked is None and len(recorder.buffers) > published:
+            locked = spec["frame_id"]
     check_node_counts(node, len(specs))
     assert {k: node.counts[k] for k in expected} == expected
     published = quaternions_of(recorder.buffers)
@@ -422,7 +437,7 @@ def dds_rig(estimator_node_factory):
     """One estimator node (reliable deep input so counts are exact) + a peer, over DDS."""
     node = estimator_node_factory(parameter_overrides=[
         Parameter("qos_reliability", value="reliable"), Parameter("qos_depth", value=5000),
-        Parameter("diagnostics_period", value=0.1)])
+        Parameter("diagnostics_period", value=0.1), Parameter("source_timeout", value=3600.0)])
     peer = rclpy.create_node("fuzz_peer", namespace=node.get_namespace())
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -430,7 +445,7 @@ def dds_rig(estimator_node_factory):
     qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     rig = {"node": node, "peer": peer, "executor": executor, "attitudes": [],
            "diagnostics": [], "sent": 0, "clock_ns": 2_000_000_000_000,
-           "expected": {"non_finite": 0, "no_gyro": 0}}
+           "expected": {"non_finite": 0, "no_gyro": 0, "other_source": 0}, "locked": None}
     rig["publisher"] = peer.create_publisher(Imu, "imu/data_raw", qos)
     peer.create_subscription(QuaternionStamped, "attitude", rig["attitudes"].append, qos)
     peer.create_subscription(DiagnosticArray, "/diagnostics", rig["diagnostics"].append, 100)
@@ -455,8 +470,9 @@ dds_message = st.fixed_dictionaries({
     HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(messages=st.lists(dds_message, min_size=1, max_size=30))
 def test_node_over_dds_fuzzed(dds_rig: dict, messages: list) -> None:
-    """frame_id changes, non-finite covariances, −1 markers over DDS: outputs stay valid,
-    every rejection shows up in /diagnostics under its reason."""
+    """Several frame_ids (the first good message's locks the source: the others are
+    other_source), non-finite covariances, −1 markers over DDS: outputs stay valid, every
+    rejection shows up in /diagnostics under its reason."""
     rig = dds_rig
     node, executor = rig["node"], rig["executor"]
     sent_frames = {}
@@ -468,7 +484,11 @@ def test_node_over_dds_fuzzed(dds_rig: dict, messages: list) -> None:
                 "accel_covariance": m["accel_covariance"],
                 "orientation_covariance": m["orientation_covariance"],
                 "frame_id": m["frame_id"], "corrupt": None}
-        if m["fault"] == "nan_gyro":
+        if rig["locked"] is not None and m["frame_id"] != rig["locked"]:
+            rig["expected"]["other_source"] += 1  # another IMU's message: none of its faults
+            if m["fault"] == "no_gyro":
+                spec["gyro_covariance"][0] = -1.0
+        elif m["fault"] == "nan_gyro":
             spec["gyro"] = (math.nan, 0.0, 0.0)
             rig["expected"]["non_finite"] += 1
         elif m["fault"] == "inf_accel":
@@ -479,6 +499,7 @@ def test_node_over_dds_fuzzed(dds_rig: dict, messages: list) -> None:
             rig["expected"]["no_gyro"] += 1
         else:
             sent_frames[rig["clock_ns"]] = m["frame_id"]
+            rig["locked"] = rig["locked"] or m["frame_id"]  # a good message locks
         rig["publisher"].publish(imu_bytes(spec, rig["clock_ns"]))
         rig["sent"] += 1
         executor.spin_once(timeout_sec=0)

@@ -8,6 +8,7 @@ from the test thread. The live outputs must equal the offline batch (``estimate_
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import threading
@@ -25,10 +26,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from attitude_estimator.core.batch import estimate_batch
-from attitude_estimator.data.bags import load_bag
+from attitude_estimator.data.bags import bag_time_span, load_bag
 from attitude_estimator.data.estimates_csv import read_estimates
 from attitude_estimator.data.ros_convention import quaternion_from_ros, stamp_to_nanoseconds
-from attitude_estimator.evaluation import evaluate, metrics
+from attitude_estimator.evaluation import metrics, trial
 from attitude_estimator.evaluation.bag_summary import summarise
 from attitude_estimator.ros import replay
 from attitude_estimator.ros.node import AttitudeEstimatorNode
@@ -53,10 +54,16 @@ def wait_for(predicate: Callable[[], bool], timeout: float = TIMEOUT) -> bool:
 class Live:
     """Node + ``/attitude`` collector spinning in a thread, and a player node."""
 
-    def __init__(self) -> None:
-        # default best-effort input, but a queue deep enough for the executor to catch up
+    def __init__(self, imu_topic: str | None = None, use_mag: bool = False) -> None:
+        # default best-effort input, but a queue deep enough for the executor to catch up;
+        # `imu_topic` remaps the node's input as a user would for a MAVROS bag. The bags carry
+        # /imu/mag: `use_mag` false compares the 6D estimate that evaluate scores.
+        remap = ["--ros-args", "-r", f"imu/data_raw:={imu_topic}"] if imu_topic else None
         self.node = AttitudeEstimatorNode(
-            parameter_overrides=[Parameter("qos_depth", value=INPUT_QUEUE_DEPTH)])
+            parameter_overrides=[Parameter("qos_depth", value=INPUT_QUEUE_DEPTH),
+                                 Parameter("use_mag", value=use_mag)],
+            cli_args=remap)
+        self.imu_topic = imu_topic or "/imu/data_raw"
         self.collector = Node("replay_test_collector")
         self.raw: list[bytes] = []
         self.collector.create_subscription(
@@ -73,8 +80,16 @@ class Live:
 
     def play(self, bag: Path, **kwargs: object) -> replay.PlaybackSummary:
         return replay.play(bag, self.player, rate=REPLAY_RATE, delay=0.0,
-                           ready=lambda: self.node.count_publishers("/imu/data_raw") >= 1,
-                           **kwargs)
+                           ready=self.matched, **kwargs)
+
+    def matched(self) -> bool:
+        """The node sees the player's IMU publisher (and, when it uses the magnetometer, the
+        player's /imu/mag publisher sees the node's subscription): no first message lost."""
+        imu = self.node.count_publishers(self.imu_topic) >= 1
+        if not self.node.estimator_parameters.use_mag:
+            return imu
+        return (imu and self.node.count_publishers("/imu/mag") >= 1
+                and self.player.count_subscribers("/imu/mag") >= 1)
 
     def outputs(self) -> tuple[np.ndarray, np.ndarray]:
         """(stamps ns (M,), quaternions w, x, y, z (M, 4)) received on /attitude."""
@@ -124,8 +139,8 @@ def test_live_replay_equals_offline_batch_and_evaluate(live: Live, name: str) ->
     print(f"{name}: {len(ns)} outputs, live vs offline max |Δq| = {max_diff:.3g}")
     assert max_diff <= 1e-9
 
-    live_scores = metrics.evaluate_trial(q, rec)
-    offline_result = evaluate.evaluate_recording(rec, params, [])
+    offline_result = trial.evaluate_recording(rec, params, [], "auto")  # as evaluate does
+    live_scores = metrics.evaluate_trial(q, offline_result.recording)  # (reference shifted)
     assert live_scores.scored_samples == offline_result.scores.scored_samples > 0
     assert live_scores.inclination_rmse_deg == pytest.approx(
         offline_result.scores.inclination_rmse_deg, abs=1e-9)
@@ -138,26 +153,31 @@ def test_live_replay_equals_offline_batch_and_evaluate(live: Live, name: str) ->
 
 def test_loop_replay_resets_once_per_restart(live: Live) -> None:
     bag = BAGS / "px4_sample_log_small"
-    n = len(load_bag(bag))
+    rec = load_bag(bag)
+    n = len(rec)
     passes = 3
+    looped = estimate_batch(np.tile(rec.stamps, passes), np.tile(rec.gyro, (passes, 1)),
+                            np.tile(rec.accel, (passes, 1)), live.node.estimator_parameters)
+    outputs = sum(o.accepted for o in looped.outcomes)  # what the core accepts of the loops
     summary = live.play(bag, loops=passes, topics=["/imu/data_raw"])
     assert summary.loops == passes and summary.published == {"/imu/data_raw": passes * n}
-    wait_for(lambda: len(live.raw) >= passes * n)
+    wait_for(lambda: len(live.raw) >= outputs)
     counts = live.node.counts
     assert counts["received"] == passes * n
     assert counts["reset"] == passes - 1  # one backward jump per restart, same stamps
     assert counts["invalid_output"] == 0
     ns, q = live.outputs()
-    assert len(ns) == passes * n
+    assert len(ns) == outputs >= passes * (n - 1)
     assert np.all(np.isfinite(q))
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
-    np.testing.assert_array_equal(ns[:n], ns[n:2 * n])  # the same stamps again
+    np.testing.assert_array_equal(ns[:len(ns) // passes], rec.stamps_ns[:len(ns) // passes])
+    assert np.count_nonzero(np.diff(ns) < 0) == passes - 1  # the same stamps again
 
 
 def test_start_and_duration_select_a_window(live: Live) -> None:
     bag = BAGS / "px4_sample_log_small"
     ns = load_bag(bag).stamps_ns
-    lo = ns[0] + 2_000_000_000
+    lo = bag_time_span(bag)[0] + 2_000_000_000  # relative to the bag's first message
     expected = int(np.sum((ns >= lo) & (ns < lo + 1_000_000_000)))
     summary = live.play(bag, start=2.0, duration=1.0)
     assert summary.published["/imu/data_raw"] == expected > 150
@@ -209,6 +229,7 @@ def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -
         ([str(BAGS / "px4_sample_log_small"), "--topics", "/nope"], "no topic /nope"),
         ([str(BAGS / "px4_sample_log_small"), "--wait-timeout", "0.5",
           "--topics", "/ground_truth/attitude"], "no subscriber"),
+        ([str(BAGS / "px4_sample_log_small"), "--imu-topic", "/imu/mag"], "not a Imu"),
     ]
     for args, text in cases:
         result = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.replay", *args],
@@ -248,3 +269,77 @@ def test_message_types_from_a_bag_only_import_ros_message_modules():
                 "sensor_msgs/srv/SetCameraInfo"):
         with pytest.raises(replay.BagError):
             replay.message_class(bad)
+
+
+def test_bag_with_several_imu_topics_replayed_on_the_chosen_one(rclpy_context: object,
+                                                               tmp_path: Path) -> None:
+    """A bag with two Imu topics (neither the default name): the player needs --imu-topic
+    and waits for that topic's subscriber; the node, remapped onto it, estimates what the
+    offline batch does."""
+    from test_user_bags import write_user_bag
+
+    bag = write_user_bag(tmp_path / "two", raw_topic="/drone/imu_a",
+                         reference_topic="/drone/imu_b")
+    rec = load_bag(bag, imu_topic="/drone/imu_a")
+    session = Live(imu_topic="/drone/imu_a")
+    try:
+        with pytest.raises(replay.BagError, match="several Imu topics"):
+            session.play(bag)
+        summary = session.play(bag, imu_topic="/drone/imu_a", wait_timeout=20.0)
+        assert summary.published["/drone/imu_a"] == len(rec)
+        wait_for(lambda: len(session.raw) >= len(rec))
+        ns, q = session.outputs()
+        offline = estimate_batch(rec.stamps, rec.gyro, rec.accel,
+                                 session.node.estimator_parameters)
+        np.testing.assert_array_equal(ns, rec.stamps_ns)
+        assert float(np.max(np.abs(q - offline.quaternions))) <= 1e-9
+    finally:
+        session.close()
+
+
+def test_replay_cli_shows_progress_on_a_terminal(rclpy_context: object, tmp_path: Path
+                                                 ) -> None:
+    from test_cli import on_terminal
+    from test_user_bags import write_user_bag
+
+    bag = write_user_bag(tmp_path / "mavros")
+    session = Live(imu_topic="/mavros/imu/data_raw")
+    try:
+        status, shown = on_terminal([sys.executable, "-m", "attitude_estimator.ros.replay",
+                                     str(bag), "--rate", "8", "--imu-topic",
+                                     "/mavros/imu/data_raw", "--wait-timeout", "30"], 120)
+        assert status == 0, shown
+        assert "replaying" in shown and "%|" in shown  # a bar with its total
+        assert re.search(r"\b[1-9][0-9]?%\|", shown), shown  # that advances
+    finally:
+        session.close()
+
+
+def test_live_replay_with_the_magnetometer_equals_the_offline_batch(rclpy_context: object
+                                                                    ) -> None:
+    """With use_mag (the node's default) the node fuses the bag's /imu/mag as the offline
+    batch does when given the same magnetometer samples."""
+    from attitude_estimator.data.ros_convention import nanoseconds_to_stamp, stamp_to_seconds
+
+    bag = BAGS / "px4_sample_appended_multiple"
+    rec = load_bag(bag)
+    session = Live(use_mag=True)
+    try:
+        session.play(bag)
+        wait_for(lambda: len(session.raw) >= len(rec))
+        ns, q = session.outputs()
+        mag_stamps = [stamp_to_seconds(*nanoseconds_to_stamp(int(t))) for t in rec.mag_stamps_ns]
+        offline = estimate_batch(rec.stamps, rec.gyro, rec.accel,
+                                 session.node.estimator_parameters, mag_stamps, rec.mag)
+        six_d = estimate_batch(rec.stamps, rec.gyro, rec.accel,
+                               session.node.estimator_parameters)
+        np.testing.assert_array_equal(ns, rec.stamps_ns)
+        assert float(np.max(np.abs(offline.quaternions - six_d.quaternions))) > 1e-3  # used
+        difference = float(np.max(np.abs(q - offline.quaternions)))
+        print(f"live vs offline with the magnetometer: max |Δq| = {difference:.3g}")
+        # Not bit-identical yet (measured 5e-5: the node takes /imu/mag and /imu/data_raw from
+        # two subscriptions in arrival order, the batch interleaves by stamp); a real
+        # difference in how the magnetometer is used would be degrees.
+        assert difference <= 1e-3
+    finally:
+        session.close()

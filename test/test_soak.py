@@ -2,7 +2,8 @@
 
 1 kHz level input with ~3 % malformed messages (NaN, ±Inf, ±1e30, zero accel, stale stamps)
 and a forward stamp gap every 10 s, then 3 s of clean level data. Asserts: the node stays
-alive and exits cleanly, publishes no invalid quaternion and nothing for a malformed message,
+alive and exits cleanly, publishes no invalid quaternion and nothing for a malformed message
+(but for a zero or huge acceleration, which is propagated with the gyro alone),
 its RSS grows by less than 5 MB after the warm-up, and it ends within 1° of level.
 """
 
@@ -35,6 +36,8 @@ def test_soak_30_s(rclpy_context, tmp_path) -> None:
     assert r["recovery_outputs"] > 0 and r["recovery_s"] is not None, r
     assert r["final_tilt_deg"] < 1.0
     rejected = {k: int(v) for k, v in r["diagnostics"].items() if k.startswith("rejected: ")}
-    for reason in ("non_finite", "accel_zero", "stale_stamp"):
+    for reason in ("non_finite", "stale_stamp", "rate_range"):
         assert rejected[f"rejected: {reason}"] > 0, rejected
-    assert rejected["rejected: accel_range"] + rejected["rejected: rate_range"] > 0, rejected
+    # zero or huge acceleration with a valid gyro: propagated with the gyro, output valid
+    assert int(r["diagnostics"]["gyro only (accelerometer out of range)"]) > 0, r["diagnostics"]
+    assert r["outputs_from_degraded"] > 0

@@ -22,7 +22,11 @@ Measurements:
   mean specific force ``ā`` exceeds ``gate_accel_deviation`` (vibration averages out of ``ā``);
   soft-gated above ``innovation_gate`` (Mahalanobis distance ``d``: noise × ``d²/gate²``);
 * gyro bias at rest (:mod:`.rest` decides): the interval's mean rate, ``H = [0, I]``, noise
-  ``σ_g²/T + σ_rest²``.
+  ``σ_g²/T + σ_rest²``;
+* magnetometer heading (:meth:`GravityEkf.update_heading`, used by :mod:`.heading`): the gain
+  is restricted to δθ_z, so only row and column z of ``P`` change. The {δθ_x, δθ_y, δb} block
+  never reads them (the gravity and rest measurements have zero z columns in δθ, ``F`` never
+  maps δθ_z anywhere, ``Q_θθ`` is isotropic), which is why the magnetometer never tilts.
 
 Kalman algebra: filterpy. Measured on this machine (CPython 3.11, numpy 2.4, 6 states, 2
 measurements): ``KalmanFilter.predict() + update()`` ≈ 19 µs, the functional
@@ -240,9 +244,9 @@ class GravityEkf:
         P = kf.P
         # ---- gyro bias at rest
         if rest_rate is not None:
-            r = self._qg / T + p.rest_rate_sigma ** 2
-            z = np.array([rest_rate[0] - bias[0], rest_rate[1] - bias[1],
-                          rest_rate[2] - bias[2]])
+            r = rest_rate.variance + p.rest_rate_sigma ** 2
+            z = np.array([rest_rate.gyro_x - bias[0], rest_rate.gyro_y - bias[1],
+                          rest_rate.gyro_z - bias[2]])
             x, P = kalman_update(x, P, z, np.eye(3) * r, _H_BIAS)
             fused = True
         self.P = 0.5 * (P + P.T)
@@ -256,3 +260,55 @@ class GravityEkf:
         c2 = dtheta + lag2 @ dbias
         return Correction(tuple(dtheta.tolist()), tuple(c1.tolist()), tuple(c2.tolist()),
                           new_bias)
+
+    # ------------------------------------------------------------------ magnetometer heading
+    def update_heading(self, z: float, hx: float, hy: float, r: float,
+                       gate: float) -> tuple[float, float]:
+        """Heading-only measurement ``z = hᵀ x + v``, ``h = (h_x, h_y, 1, 0, 0, 0)``,
+        ``v ~ N(0, r)`` (rad, rad²); returns ``(ψ, d)``: the heading correction (rad, about
+        world z) and the innovation's Mahalanobis distance.
+
+        ``z`` is the azimuth error of the world-frame field; ``h_x, h_y`` say how a tilt error
+        shifts it (:mod:`.heading`). The gain is restricted to δθ_z: ``K = k e_z`` with
+        ``k = (P h)_z / S``, ``S = hᵀ P h + r`` (the optimal gain on that subspace: the trace
+        cost separates per row), and the covariance follows the Joseph form
+        ``P⁺ = (I − K hᵀ) P (I − K hᵀ)ᵀ + K r Kᵀ``, valid for any gain. ``I − K hᵀ`` differs
+        from ``I`` only in row z, so ``P⁺`` differs from ``P`` only in row and column z: the
+        tilt and bias estimates and their covariance are untouched. Above ``gate`` σ the noise
+        is inflated so that the innovation sits at the gate (soft gate).
+        """
+        P = self.P
+        ph = hx * P[:, 0] + hy * P[:, 1] + P[:, 2]  # P h
+        hph = float(hx * ph[0] + hy * ph[1] + ph[2])
+        s = hph + r
+        d2 = z * z / s
+        if d2 > gate * gate:
+            s = hph + r * d2 / (gate * gate)
+        k = float(ph[2]) / s
+        column = P[:, 2] - k * ph
+        column[2] = P[2, 2] - 2.0 * k * ph[2] + k * k * s
+        P = P.copy()  # a new array: snapshots hold the old one
+        P[:, 2] = column
+        P[2, :] = column
+        self.P = P
+        return k * z, math.sqrt(d2)
+
+    def rotate_heading(self, c: float, s: float) -> None:
+        """Reset Jacobian of a rotation of the estimate by ψ about world z (``c, s = cos ψ,
+        sin ψ``): the world-frame attitude error turns with the frame, ``P ← G P Gᵀ`` with
+        ``G = diag(R_z(ψ), I)``, and so do the low-pass lags, ``Λ_i ← R_z Λ_i``."""
+        G = np.eye(6)
+        G[0, 0] = G[1, 1] = c
+        G[0, 1] = -s
+        G[1, 0] = s
+        self.P = G @ self.P @ G.T
+        Rz = G[:3, :3]
+        self._lag1 = Rz @ self._lag1
+        self._lag2 = Rz @ self._lag2
+
+    def add_heading_variance(self, variance: float) -> None:
+        """``P_zz += variance`` (rad²): heading noise that only the magnetometer's use knows of
+        (it touches neither the tilt nor the bias block)."""
+        P = self.P.copy()
+        P[2, 2] += variance
+        self.P = P

@@ -31,6 +31,10 @@ Latency: the reported orientation is ``q ⊗ exp(½ (ω − b) τ_lat)``, the st
 gyro latency ``gyro_latency`` (sensor filter delay; BROAD's IMU lags its optical reference by
 2–3 ms in every trial). The internal state and the covariance are not shifted.
 
+Magnetometer (9D heading): :meth:`AttitudeEstimator.update_magnetometer` matches field samples
+to the state by stamp; trusted ones give one heading-only EKF update per correction interval,
+applied as a rotation about world z (never roll/pitch or the bias). See :mod:`.heading`.
+
 Speed
 -----
 Per-sample work is pure-Python scalar maths (``math`` on floats; numpy on 3-vectors costs more
@@ -49,26 +53,19 @@ from numpy.typing import NDArray
 
 from attitude_estimator.core.ekf import GravityEkf
 from attitude_estimator.core.frames import WorldFrame, world_frame
-from attitude_estimator.core.interval import (
-    NO_MOTION,
-    NO_TRANSITION,
-    LowPass,
-    MotionSums,
-    TransitionSums,
-    level_low_pass,
-)
+from attitude_estimator.core.heading import HeadingFusion
+from attitude_estimator.core.interval import TransitionSums, level_low_pass
 from attitude_estimator.core.outcome import CORE_OUTCOMES, Outcome
 from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.core.propagation import StatePropagation
 from attitude_estimator.core.realign import GrossErrorMonitor
-from attitude_estimator.core.scalar import half_exp, multiply, rotate, tilt_quaternion, yaw
 from attitude_estimator.core.shock import ShockEpisodes
+from attitude_estimator.core.stamps import CONFIRMED, HOLD, StampGate
 
 _USED, _INITIALISED, _RESET, _GAP = Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP
 _IDENTITY = (1.0, 0.0, 0.0, 0.0)
-_new = tuple.__new__
-"""``_new(NamedTupleType, (values...))`` builds a named tuple without the Python-level
-``__new__`` of :class:`typing.NamedTuple`: 0.14 µs instead of 0.29 µs for ten fields, and the
-hot path builds three per sample."""
+IMPLAUSIBLE_RATE = 10.0
+"""× ``max_rate``: a rate norm beyond this is garbage, not a saturated sensor (rejected)."""
 
 
 class Snapshot(NamedTuple):
@@ -85,15 +82,19 @@ class Snapshot(NamedTuple):
     sums: TransitionSums
 
 
-class AttitudeEstimator:
-    """Causal attitude estimator fed one IMU sample at a time (see module docstring)."""
+class AttitudeEstimator(StatePropagation, HeadingFusion):
+    """Causal attitude estimator fed one IMU sample at a time (see module docstring); magnetometer
+    samples through :meth:`update_magnetometer` (:mod:`.heading`)."""
 
     def __init__(self, params: EstimatorParameters | None = None) -> None:
         self._configure(params if params is not None else EstimatorParameters())
         self._filter = GravityEkf(self.params)
         self._shocks = ShockEpisodes(self._shock, self.params.shock_max_velocity)
         self._monitor = GrossErrorMonitor(self.params)
+        self._gate = StampGate(self.params)
+        self._start_heading()
         self.reset()
+        self.stamp_outliers = 0  # held stamps that the next sample showed to be outliers
         self.counts: dict[str, int] = {o.value: 0 for o in CORE_OUTCOMES}
         self.realignments = 0  # gross-error recoveries (see .realign)
 
@@ -109,6 +110,8 @@ class AttitudeEstimator:
         self._filter.set_parameters(params)
         self._shocks.configure(self._shock, params.shock_max_velocity)
         self._monitor.configure(params)
+        self._gate.configure(params)
+        self._configure_heading(params)
         if switched_on and self.initialised:  # the gravity low-pass was idle: restart it level
             self._low_pass = level_low_pass(self._g)
 
@@ -121,8 +124,9 @@ class AttitudeEstimator:
         self._min_a2 = p.min_accel * p.min_accel
         self._max_a2 = p.max_accel * p.max_accel
         self._max_w2 = p.max_rate * p.max_rate
-        self._max_dt = p.max_dt
-        self._jump = p.time_jump_threshold
+        self._implausible_w2 = (IMPLAUSIBLE_RATE * p.max_rate) ** 2
+        self._mean_of_ends = p.gyro_sampling == "instantaneous"
+        self._parabolic = p.gyro_interpolation == "parabolic"
         self._latency = p.gyro_latency
         self._init_time = p.init_time
         self._shock = p.shock_threshold * p.gravity
@@ -137,50 +141,16 @@ class AttitudeEstimator:
         self.at_rest = False
         self.gating_active = False
         self._stamp = 0.0
+        self._held: tuple | None = None  # the sample whose stamp is out of sequence
+        self._previous_rate = (0.0, 0.0, 0.0)
+        self._previous_slope: tuple[float, float, float, float] | None = None
+        self._gate.restart()
         self._q = self._out = _IDENTITY
         self._latency_rotation = _IDENTITY
         self._bias = (0.0, 0.0, 0.0)
         self._filter.reset()
         self._restart_low_pass(0.0)
-
-    def _restart_low_pass(self, magnitude: float) -> None:
-        """Gravity low-pass (level, ``magnitude`` m/s²), shock-episode and gross-error
-        trackers and the interval sums back to their start (on reset and re-alignment)."""
-        self._low_pass = level_low_pass(magnitude)
-        self._samples_since_init = 1.0
-        self._since_init = 0.0
-        self._monitor.restart()
-        self._shocks.restart()
-        self._clear_interval()
-
-    def _clear_interval(self) -> None:
-        self._transition: TransitionSums = NO_TRANSITION
-        self._motion: MotionSums = NO_MOTION
-
-    def _initialise(self, stamp: float, ax: float, ay: float, az: float, keep_bias: bool,
-                    keep_heading: bool = False) -> None:
-        """Align roll/pitch from one accelerometer sample; start the filters.
-
-        Yaw is 0 on a first start or reset; after a forward gap or a gross-error re-alignment
-        (``keep_heading``) the previous heading is kept, ``q = q_z(ψ_prev) ⊗ q_tilt``, so the
-        heading never jumps (it is unobservable in 6D and only the gyro carries it).
-        """
-        tilt = tilt_quaternion(ax, ay, az)
-        if keep_heading and self.initialised:
-            half_yaw = 0.5 * yaw(*self._q)
-            cz, sz = math.cos(half_yaw), math.sin(half_yaw)
-            tw, tx, ty, tz = tilt
-            tilt = (cz * tw - sz * tz, cz * tx - sz * ty, cz * ty + sz * tx, cz * tz + sz * tw)
-        self.initialised = True
-        self._stamp = stamp
-        self._q = self._out = tilt
-        self._latency_rotation = _IDENTITY
-        if not keep_bias:
-            self._bias = (0.0, 0.0, 0.0)
-        self._filter.initialise(keep_bias)
-        self._restart_low_pass(math.sqrt(ax * ax + ay * ay + az * az))
-        self.at_rest = False
-        self.gating_active = False
+        self._reset_heading()
 
     @property
     def stamp(self) -> float:
@@ -221,189 +191,101 @@ class AttitudeEstimator:
     # ----------------------------------------------------------------------------- update
     def update(self, stamp: float, gx: float, gy: float, gz: float,
                ax: float, ay: float, az: float) -> Outcome:
-        """Feed one sample: stamp (s), body rate (rad/s), specific force (m/s²)."""
+        """Feed one sample: stamp (s), body rate (rad/s), specific force (m/s²).
+
+        Input checks first (non-finite, zero or negative stamp, implausible rate); then the
+        stamp's sequence (:mod:`.stamps`: in sequence, stale, or held until the next sample
+        tells an outlier from a jump); then one step. A specific force that is zero or over
+        ``max_accel`` (free fall, an impact) still propagates with the gyro
+        (:attr:`Outcome.GYRO_ONLY`); a rate over ``max_rate`` is integrated as measured and
+        flagged (:attr:`Outcome.GYRO_SATURATED`).
+        """
         counts = self.counts
         check = stamp + gx + gy + gz + ax + ay + az
         if check - check != 0.0 and not all(
                 math.isfinite(v) for v in (stamp, gx, gy, gz, ax, ay, az)):
             counts["non_finite"] += 1
             return Outcome.NON_FINITE
-        if stamp == 0.0:
-            counts["zero_stamp"] += 1
-            return Outcome.ZERO_STAMP
-        a2 = ax * ax + ay * ay + az * az
-        if a2 < self._min_a2:
-            counts["accel_zero"] += 1
-            return Outcome.ACCEL_ZERO
-        if a2 > self._max_a2:
-            counts["accel_range"] += 1
-            return Outcome.ACCEL_RANGE
+        if stamp <= 0.0:
+            reason = Outcome.ZERO_STAMP if stamp == 0.0 else Outcome.INVALID_STAMP
+            counts[reason.value] += 1
+            return reason
         w2 = gx * gx + gy * gy + gz * gz
         if w2 > self._max_w2:
-            counts["rate_range"] += 1
-            return Outcome.RATE_RANGE
+            if w2 > self._implausible_w2:
+                counts["rate_range"] += 1
+                return Outcome.RATE_RANGE
+            outcome = Outcome.GYRO_SATURATED
+        else:
+            outcome = _USED
+        a2 = ax * ax + ay * ay + az * az
+        accel_ok = self._min_a2 <= a2 <= self._max_a2
         if not self.initialised:
-            self._initialise(stamp, ax, ay, az, keep_bias=False)
+            if not accel_ok:
+                reason = Outcome.ACCEL_ZERO if a2 < self._min_a2 else Outcome.ACCEL_RANGE
+                counts[reason.value] += 1
+                return reason
+            self._initialise(stamp, gx, gy, gz, ax, ay, az, keep_bias=False)
             counts["initialised"] += 1
             return _INITIALISED
+        gate = self._gate
+        held = self._held
+        if held is not None:
+            self._held = None
+            verdict = gate.resolve(stamp - self._stamp, stamp - held[0])
+            if verdict is CONFIRMED:
+                jumped = self._apply_jump(held, stamp, gx, gy, gz, ax, ay, az, accel_ok)
+                if jumped is not None:
+                    counts[jumped.value] += 1
+                    return jumped
+            else:
+                self.stamp_outliers += 1
         dt = stamp - self._stamp
-        if dt <= 0.0:
-            if dt < -self._jump:
-                self.reset()
-                self._initialise(stamp, ax, ay, az, keep_bias=False)
-                counts["reset"] += 1
-                return _RESET
+        if not 0.0 < dt <= gate.window:  # out of sequence (the common case skips the call)
+            verdict = gate.judge(dt)
+            if verdict is HOLD:
+                self._held = (stamp, gx, gy, gz, ax, ay, az, accel_ok)
+                counts["held"] += 1
+                return Outcome.HELD
             counts["stale_stamp"] += 1
             return Outcome.STALE_STAMP
-        if dt > self._max_dt:
-            self._initialise(stamp, ax, ay, az, keep_bias=True, keep_heading=True)
-            counts["gap"] += 1
-            return _GAP
-        self._stamp = stamp
-
-        # ---- gyro propagation: q ← q ⊗ exp(½ ω Δt) (or eq 1.9), scalar maths inlined
-        bx, by, bz = self._bias
-        wx = gx - bx
-        wy = gy - by
-        wz = gz - bz
-        qw, qx, qy, qz = self._q
-        n2 = wx * wx + wy * wy + wz * wz
-        n = math.sqrt(n2)
-        if self._exponential:
-            if n2 > 1e-24:
-                h = 0.5 * n * dt
-                c = math.cos(h)
-                s = math.sin(h) / n
-            else:
-                c = 1.0
-                s = 0.5 * dt
-        else:
-            c = 1.0
-            s = 0.5 * dt
-        ex = s * wx
-        ey = s * wy
-        ez = s * wz
-        rw = qw * c - qx * ex - qy * ey - qz * ez
-        rx = qw * ex + qx * c + qy * ez - qz * ey
-        ry = qw * ey - qx * ez + qy * c + qz * ex
-        rz = qw * ez + qx * ey - qy * ex + qz * c
-        inv = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-        qw = rw * inv
-        qx = rx * inv
-        qy = ry * inv
-        qz = rz * inv
-        self._q = (qw, qx, qy, qz)
-        # ---- output predicted by the gyro latency: q ⊗ exp(½ ω τ_lat) (state untouched)
-        if self._latency > 0.0:
-            if n2 > 1e-24:
-                h = 0.5 * n * self._latency
-                c = math.cos(h)
-                s = math.sin(h) / n
-            else:
-                c = 1.0
-                s = 0.5 * self._latency
-            ex = s * wx
-            ey = s * wy
-            ez = s * wz
-            self._latency_rotation = (c, ex, ey, ez)
-            self._out = (qw * c - qx * ex - qy * ey - qz * ez, qw * ex + qx * c + qy * ez - qz * ey,
-                         qw * ey - qx * ez + qy * c + qz * ex, qw * ez + qx * ey - qy * ex + qz * c)
-        else:
-            self._out = self._q
-
-        # ---- covariance-transition sums: T and Σ q_i q_j Δt (M = Σ R(q) Δt)
-        span, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = self._transition
-        dx = qx * dt
-        dy = qy * dt
-        dz = qz * dt
-        span += dt
-        self._transition = sums = _new(TransitionSums, (
-            span, sxx + qx * dx, syy + qy * dy, szz + qz * dz, sxy + qx * dy, sxz + qx * dz,
-            syz + qy * dz, swx + qw * dx, swy + qw * dy, swz + qw * dz))
-        self._since_init += dt
-        if not self._ekf:
-            if span >= self._correction_interval:
-                self._filter.propagate(sums)
-                self._transition = NO_TRANSITION
+        gate.stepped(dt)
+        self._step(stamp, dt, gx, gy, gz, ax, ay, az, a2, w2, accel_ok)
+        if outcome is _USED and accel_ok:
             counts["used"] += 1
             return _USED
+        if not accel_ok:
+            outcome = Outcome.GYRO_ONLY
+        counts[outcome.value] += 1
+        return outcome
 
-        # ---- accelerometer into the world frame: a_w = a + w t + u × t, t = 2 u × a
-        tx = 2.0 * (qy * az - qz * ay)
-        ty = 2.0 * (qz * ax - qx * az)
-        tz = 2.0 * (qx * ay - qy * ax)
-        awx = ax + qw * tx + qy * tz - qz * ty
-        awy = ay + qw * ty + qz * tx - qx * tz
-        awz = az + qw * tz + qx * ty - qy * tx
-        # ---- motion statistics of the interval (rest detection, gating, gross errors)
-        m = self._motion
-        self._motion = _new(MotionSums, (
-            m.count + 1, m.gyro_x + gx, m.gyro_y + gy, m.gyro_z + gz, m.gyro_square + w2,
-            m.accel_x + ax, m.accel_y + ay, m.accel_z + az, m.accel_square + a2))
+    def _apply_jump(self, held: tuple, stamp: float, gx: float, gy: float, gz: float,
+                    ax: float, ay: float, az: float, accel_ok: bool) -> Outcome | None:
+        """The sample after a held one continues from it: the stream really jumped.
 
-        # ---- two-stage low-pass in the world frame (running mean right after init)
-        l1x, l1y, l1z, l2x, l2y, l2z = self._low_pass
-        k = dt * self._inv_tau_stage
-        averaging = False
-        if self._since_init < self._init_time:
-            count = self._samples_since_init + 1.0
-            self._samples_since_init = count
-            if 1.0 / count > k:
-                k = 1.0 / count
-                averaging = True
-        if k > 1.0:
-            k = 1.0
-        l1x += k * (awx - l1x)
-        l1y += k * (awy - l1y)
-        l1z += k * (awz - l1z)
-        if averaging:
-            l2x, l2y, l2z = l1x, l1y, l1z
-        else:
-            l2x += k * (l1x - l2x)
-            l2y += k * (l1y - l2y)
-            l2z += k * (l1z - l2z)
-
-        self._low_pass = _new(LowPass, (l1x, l1y, l1z, l2x, l2y, l2z))
-
-        # ---- shock and sustained-acceleration episodes (.shock)
-        shocks = self._shocks
-        dev = math.sqrt(a2) - self._g
-        shock = dev > self._shock or dev < -self._shock
-        if shock or shocks.in_episode:
-            shocks.step(shock, awx, awy, awz, dt, k, averaging, l2x, l2y, l2z)
-        if shocks.rejected is not None:
-            shocks.decay(k, averaging)
-
-        if span >= self._correction_interval:
-            initialising = self._since_init < self._init_time
-            diverged = self._monitor.diverged(self._motion, self._q, span, initialising)
-            self._correct()
-            if diverged:  # the bias that let it diverge is not trusted either
-                self._initialise(stamp, ax, ay, az, keep_bias=False, keep_heading=True)
-                self.realignments += 1
-        counts["used"] += 1
-        return _USED
-
-    def _correct(self) -> None:
-        """Kalman predict + gravity (+ rest) update over the finished interval; apply it."""
-        f = self._filter
-        low_pass = self._low_pass
-        shocks = self._shocks
-        correction = f.correct(self._transition, self._motion, shocks.gravity(low_pass),
-                               self._bias, hold=shocks.hold, trusted=self._monitor.quasi_static)
-        self.at_rest = f.at_rest
-        self.gating_active = f.gating_active
-        self._clear_interval()
-        if correction is None:
-            return
-        # q ← exp(½δθ) ⊗ q; each low-pass stage is rotated by the error of its content
-        rw, rx, ry, rz = multiply(*half_exp(*correction.attitude), *self._q)
-        inv = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-        self._q = q = (rw * inv, rx * inv, ry * inv, rz * inv)
-        self._out = multiply(*q, *self._latency_rotation)
-        r1 = half_exp(*correction.stage1)
-        r2 = half_exp(*correction.stage2)
-        self._low_pass = LowPass(*rotate(*r1, low_pass.x1, low_pass.y1, low_pass.z1),
-                                 *rotate(*r2, low_pass.x2, low_pass.y2, low_pass.z2))
-        shocks.rotate(r1, r2)
-        self._bias = correction.gyro_bias
+        Backward (bag loop, restart) → reset; forward past :meth:`StampGate.gap` → gap (tilt
+        re-aligned, bias and heading kept), both from this sample's accelerometer (the held
+        one's if this one's is unusable), returning the outcome of this sample. A shorter
+        forward jump (a short loss, the rate dropped) steps across the held sample and returns
+        None: this sample then steps normally from it.
+        """
+        h_stamp, hgx, hgy, hgz, hax, hay, haz, h_ok = held
+        gate = self._gate
+        jump = h_stamp - self._stamp
+        if jump < 0.0 or jump > gate.gap():
+            if jump < 0.0:
+                self.reset()
+            gate.reseed(stamp - h_stamp)
+            if accel_ok or not h_ok:
+                self._initialise(stamp, gx, gy, gz, ax, ay, az, keep_bias=jump > 0.0,
+                                 keep_heading=True)
+                return _RESET if jump < 0.0 else _GAP
+            self._initialise(h_stamp, hgx, hgy, hgz, hax, hay, haz, keep_bias=jump > 0.0,
+                             keep_heading=True)
+            self._step(stamp, stamp - h_stamp, gx, gy, gz, ax, ay, az,
+                       ax * ax + ay * ay + az * az, gx * gx + gy * gy + gz * gz, False)
+            return _RESET if jump < 0.0 else _GAP
+        self._step(h_stamp, jump, hgx, hgy, hgz, hax, hay, haz, hax * hax + hay * hay + haz * haz,
+                   hgx * hgx + hgy * hgy + hgz * hgz, h_ok)
+        gate.reseed(stamp - h_stamp)
+        return None

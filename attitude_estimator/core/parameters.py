@@ -47,14 +47,32 @@ class EstimatorParameters:
                              choices=("exponential", "first_order"))
     world_frame: str = _field("enu", "World frame of the output orientation (REP-103 ENU, "
                               "or NED)", choices=tuple(WORLD_FRAMES))
-    gyro_latency: float = _field(0.0025, "Latency of the gyro relative to the true motion "
-                                 "(sensor filter group delay): the output orientation is "
-                                 "predicted this far ahead with the current bias-corrected "
-                                 "rate, q ⊗ exp(½ ω τ_lat); the internal state is not",
+    gyro_sampling: str = _field("instantaneous", "How the IMU samples the rate: "
+                                "'instantaneous' (the rate at the stamp; the step from the "
+                                "previous stamp integrates the mean of both ends) or "
+                                "'interval_mean' (each sample is already the mean rate over the "
+                                "interval ending at its stamp, e.g. PX4 delta angles)",
+                                choices=("instantaneous", "interval_mean"))
+    gyro_interpolation: str = _field("parabolic", "Rate between two instantaneous samples: "
+                                     "'linear' (trapezoid, the mean of both ends) or "
+                                     "'parabolic' (also the curvature through the sample "
+                                     "before: exact for quadratic rates, removes the "
+                                     "trapezoid's (ωΔt)²/12 error at low sample rates)",
+                                     choices=("linear", "parabolic"))
+    gyro_latency: float = _field(0.004, "Delay of the IMU behind the true motion (its "
+                                 "filter group delay; `evaluate` measures it against a "
+                                 "reference): the output orientation is predicted this far "
+                                 "ahead with the latest bias-corrected rate, "
+                                 "q ⊗ exp(½ (ω_k − b) τ_lat); the internal state is not",
                                  "s", 0.0, 0.05)
     # --- time handling ----------------------------------------------------------------------
-    max_dt: float = _field(0.1, "Forward stamp gap above which the estimator re-initialises "
-                           "from the accelerometer (gyro bias kept)", "s", 1e-4, 10.0)
+    max_dt: float = _field(0.1, "Shortest forward stamp gap that re-initialises: a confirmed "
+                           "jump longer than max(max_dt, gap_intervals × the observed sample "
+                           "interval) re-aligns the tilt from the accelerometer (gyro bias and "
+                           "heading kept)", "s", 1e-4, 10.0)
+    gap_intervals: float = _field(5.0, "A confirmed forward stamp jump longer than this many "
+                                  "observed sample intervals (and longer than max_dt) "
+                                  "re-initialises instead of stepping across", "", 2.0, 1000.0)
     time_jump_threshold: float = _field(1.0, "Backward stamp jump above which the estimator "
                                         "resets; smaller backward steps or equal stamps are "
                                         "dropped as stale", "s", 0.0, 1e6)
@@ -128,6 +146,78 @@ class EstimatorParameters:
                                  "accelerometer (heading kept, bias re-learnt)",
                                  "s", 0.05, 60.0)
 
+    # --- magnetometer (9D heading: core/heading.py, core/magnetometer.py) -------------------
+    use_mag: bool = _field(True, "Use magnetometer samples when they arrive (a heading-only "
+                           "measurement: never tilts roll/pitch); the estimator never waits "
+                           "for them, and without them it is exactly the 6D one")
+    mag_bias_x: float = _field(0.0, "Hard-iron offset subtracted from the magnetometer's x "
+                               "reading (sensor frame)", "T", -0.01, 0.01)
+    mag_bias_y: float = _field(0.0, "Hard-iron offset subtracted from the magnetometer's y "
+                               "reading (sensor frame)", "T", -0.01, 0.01)
+    mag_bias_z: float = _field(0.0, "Hard-iron offset subtracted from the magnetometer's z "
+                               "reading (sensor frame)", "T", -0.01, 0.01)
+    declination: float = _field(0.0, "Magnetic declination, positive east of true north: "
+                                "after it the world y axis is true north", "rad",
+                                -math.pi, math.pi)
+    mag_min_field: float = _field(5e-6, "Calibrated field norm below which a magnetometer "
+                                  "sample is rejected (broken sensor or unit error; Earth's "
+                                  "field is 22–67 µT)", "T", 0.0, 1e-3)
+    mag_max_field: float = _field(1e-3, "Calibrated field norm above which a magnetometer "
+                                  "sample is rejected (saturation, or µT / gauss passed as "
+                                  "tesla)", "T", 1e-5, 1.0)
+    mag_max_offset: float = _field(0.02, "Matching window: a magnetometer sample whose stamp "
+                                   "is within max(this, the observed IMU sample interval) of "
+                                   "the state's stamp is used, the orientation taken to its "
+                                   "stamp by the current rate; a farther one is stale or ahead",
+                                   "s", 0.0, 1.0)
+    mag_latency: float = _field(0.0, "Delay of the magnetometer behind its stamps (its own "
+                                "filtering); with mag_latency_estimate, the value used until "
+                                "the online estimate is confident", "s", 0.0, 0.2)
+    mag_latency_estimate: bool = _field(True, "Estimate the magnetometer's delay online (least "
+                                        "squares of the world-frame field's fast changes on "
+                                        "ω × m while the field is trusted)")
+    mag_heading_noise: float = _field(0.05, "Noise density of the heading the magnetometer "
+                                      "measures (its slow part: residual calibration, indoor "
+                                      "field gradients); sets the heading time constant",
+                                      "rad/√Hz", 1e-4, 10.0)
+    heading_rotation_noise: float = _field(0.005, "Heading random walk per radian turned about "
+                                           "the vertical (gyro scale-factor and misalignment "
+                                           "errors), added to the heading variance once the "
+                                           "magnetometer has aligned it (assumes the "
+                                           "magnetometer's delay is compensated: "
+                                           "mag_latency_estimate or mag_latency)", "rad/√rad",
+                                           0.0, 1.0)
+    mag_innovation_gate: float = _field(3.0, "Mahalanobis distance of the heading innovation "
+                                        "above which its noise is inflated so the correction "
+                                        "stays at the gate (soft gating)", "σ", 0.5, 100.0)
+    mag_current_tau: float = _field(0.05, "Time constant of the low-pass on the field's norm "
+                                    "and dip that is compared with the reference", "s",
+                                    0.0, 10.0)
+    mag_reference_tau: float = _field(20.0, "Time constant with which the reference norm and "
+                                      "dip follow a trusted field", "s", 0.1, 1000.0)
+    mag_norm_threshold: float = _field(0.1, "Relative deviation of the field norm from the "
+                                       "reference above which the field is disturbed", "",
+                                       0.001, 10.0)
+    mag_dip_threshold: float = _field(math.radians(10.0), "Deviation of the dip angle from the "
+                                      "reference above which the field is disturbed", "rad",
+                                      1e-4, math.pi)
+    mag_min_undisturbed_time: float = _field(0.5, "Time the field must stay within the "
+                                             "thresholds before it is trusted (again); also "
+                                             "the steady time of the first field before the "
+                                             "heading is aligned from it", "s", 0.0, 60.0)
+    mag_new_time: float = _field(20.0, "A disturbed but steady field becomes the new reference "
+                                 "after this much time turning faster than mag_new_min_rate",
+                                 "s", 0.1, 3600.0)
+    mag_new_min_rate: float = _field(math.radians(20.0), "Rate above which time counts towards "
+                                     "accepting a new field (a field that stays steady while "
+                                     "the body turns is not fixed to the body)", "rad/s",
+                                     0.0, 35.0)
+    mag_max_rejection_time: float = _field(60.0, "After this much continuous rejection, a field "
+                                           "steady for mag_new_time (any motion) becomes the "
+                                           "new reference", "s", 1.0, 1e6)
+    mag_timeout: float = _field(1.0, "Magnetometer status 'missing' (6D fallback) after this "
+                                "long without a sample, in IMU time", "s", 0.01, 3600.0)
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
@@ -152,6 +242,8 @@ class EstimatorParameters:
             raise ValueError("min_accel must be below max_accel")
         if self.rest_rate_threshold > self.gyro_bias_max + self.max_rate:
             raise ValueError("rest_rate_threshold is larger than any admissible rate")
+        if self.mag_min_field >= self.mag_max_field:
+            raise ValueError("mag_min_field must be below mag_max_field")
 
     def replace(self, **changes: Any) -> EstimatorParameters:
         """A validated copy with ``changes`` applied (unknown names → ValueError)."""

@@ -5,7 +5,9 @@ Run once per correction interval on the interval's :class:`MotionSums`. The inte
 :data:`REFERENCE_TAU`) of themselves; the squared deviation from the reference plus the
 interval's own variance must stay below ``rest_rate_threshold²`` and ``rest_accel_threshold²``
 (and the reference rate below ``gyro_bias_max`` per axis) for ``rest_min_time`` s. Then the
-sensor is at rest and ``ω̄`` is returned as a direct measurement of the gyro bias.
+sensor is at rest and ``ω̄`` is a direct measurement of the gyro bias, with the noise of its
+measured spread (``s²/n``; a noise density over the interval made 10 s of rest move the bias
+only ~0.014 °/s).
 
 A jump of the interval means far beyond the thresholds (× :data:`SNAP`: a jolt, the start of
 a turn) restarts the reference from the new means instead of letting it decay from the
@@ -14,6 +16,7 @@ transient, so a short disturbance does not delay the next rest by ``REFERENCE_TA
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 from attitude_estimator.core.interval import MotionSums
@@ -36,6 +39,16 @@ class RestReference(NamedTuple):
     accel_z: float
 
 
+class RestMeasurement(NamedTuple):
+    """The bias measured at rest: an interval's mean rate (rad/s) and its variance per axis
+    (rad²/s², the standard error² from the measured spread)."""
+
+    gyro_x: float
+    gyro_y: float
+    gyro_z: float
+    variance: float
+
+
 class RestDetector:
     """Detects rest from interval statistics (see module docstring)."""
 
@@ -48,9 +61,11 @@ class RestDetector:
         self.at_rest = False
         self.time_at_rest = 0.0
         self.reference: RestReference | None = None
+        self._candidate: RestMeasurement | None = None
 
-    def update(self, span: float, motion: MotionSums) -> tuple[float, float, float] | None:
-        """Feed one interval of ``span`` s; return its mean rate (rad/s) if at rest."""
+    def update(self, span: float, motion: MotionSums) -> RestMeasurement | None:
+        """Feed one interval of ``span`` s; the bias measurement of the interval before, if
+        both were at rest."""
         p = self.params
         inv = 1.0 / motion.count
         mgx, mgy, mgz = motion.gyro_x * inv, motion.gyro_y * inv, motion.gyro_z * inv
@@ -61,23 +76,30 @@ class RestDetector:
         snap_g = (SNAP * p.rest_rate_threshold) ** 2
         snap_a = (SNAP * p.rest_accel_threshold) ** 2
         means = RestReference(mgx, mgy, mgz, max_, may, maz)
-        if ref is None or (
-                (mgx - ref.gyro_x) ** 2 + (mgy - ref.gyro_y) ** 2 + (mgz - ref.gyro_z) ** 2
-                > snap_g
-                or (max_ - ref.accel_x) ** 2 + (may - ref.accel_y) ** 2
-                + (maz - ref.accel_z) ** 2 > snap_a):
+        if ref is None:
+            dg = da = math.inf
+        else:  # the deviation from the reference so far, before this interval moves it (at
+            # low sample rates one interval is one sample, and updating first would hide a step)
+            dg = ((mgx - ref.gyro_x) ** 2 + (mgy - ref.gyro_y) ** 2 + (mgz - ref.gyro_z) ** 2
+                  + var_g)
+            da = ((max_ - ref.accel_x) ** 2 + (may - ref.accel_y) ** 2
+                  + (maz - ref.accel_z) ** 2 + var_a)
+        if dg > snap_g or da > snap_a:
             ref = means  # first interval, or a jolt: start the reference afresh
-        k = min(1.0, span / REFERENCE_TAU)
-        ref = self.reference = RestReference(
-            *(r + k * (m - r) for r, m in zip(ref, means, strict=True)))
-        dg = ((mgx - ref.gyro_x) ** 2 + (mgy - ref.gyro_y) ** 2 + (mgz - ref.gyro_z) ** 2
-              + var_g)
-        da = ((max_ - ref.accel_x) ** 2 + (may - ref.accel_y) ** 2 + (maz - ref.accel_z) ** 2
-              + var_a)
+        else:
+            k = min(1.0, span / REFERENCE_TAU)
+            ref = RestReference(*(r + k * (m - r) for r, m in zip(ref, means, strict=True)))
+        self.reference = ref
         bmax = p.gyro_bias_max
         still = (dg < p.rest_rate_threshold ** 2 and da < p.rest_accel_threshold ** 2
                  and abs(ref.gyro_x) < bmax and abs(ref.gyro_y) < bmax
                  and abs(ref.gyro_z) < bmax)
         self.time_at_rest = self.time_at_rest + span if still else 0.0
         self.at_rest = self.time_at_rest >= p.rest_min_time
-        return (mgx, mgy, mgz) if self.at_rest else None
+        # The measurement is an interval's mean rate with the standard error of its measured
+        # spread; it is fused one interval late, once the next interval is at rest too, so an
+        # interval at the onset of motion (still below the thresholds) is never taken for bias.
+        confirmed = self._candidate if self.at_rest else None
+        self._candidate = (RestMeasurement(mgx, mgy, mgz, var_g / (3.0 * motion.count))
+                           if self.at_rest else None)
+        return confirmed

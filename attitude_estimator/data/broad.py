@@ -2,7 +2,8 @@
 
 BROAD (Laidig et al., Data 6(7), 2021, CC BY 4.0) stores per trial ``imu_gyr`` (N×3, rad/s),
 ``imu_acc`` (N×3, m/s²), ``opt_quat`` (N×4, w,x,y,z sensor → ENU, NaN where tracking was lost),
-``movement`` (N, bool) and the attribute ``sampling_rate`` (Hz). Sample ``k`` is at
+``movement`` (N, bool), the attribute ``sampling_rate`` (Hz) and ``imu_mag`` (N×3, µT, read
+into ``Recording.mag`` in tesla when present). Sample ``k`` is at
 ``k / sampling_rate`` s; the trial has no integer stamps (``stamps_ns is None``). The noise
 variances are those of its IMU (myon aktos-t), measured over the first 5 s at rest of trials
 02, 05, 07 and 09 (per axis 2–3·10⁻⁶ (rad/s)² and 2–5·10⁻³ (m/s²)²).
@@ -18,6 +19,8 @@ from attitude_estimator.data.recording import LoadError, Recording
 
 SUFFIXES = (".hdf5", ".h5")
 DATASETS = ("imu_gyr", "imu_acc", "opt_quat", "movement")
+MAG_DATASET = "imu_mag"  # µT, optional
+TESLA_PER_MICROTESLA = 1e-6
 GYRO_VARIANCE = 3.0e-6  # (rad/s)², each axis
 ACCEL_VARIANCE = 3.0e-3  # (m/s²)², each axis
 
@@ -44,6 +47,8 @@ def load_broad(path: str | Path) -> Recording:
             accel = np.asarray(f["imu_acc"], dtype=np.float64)
             reference = np.asarray(f["opt_quat"], dtype=np.float64)
             movement = np.asarray(f["movement"]).astype(bool).reshape(-1)
+            mag = (np.asarray(f[MAG_DATASET], dtype=np.float64) * TESLA_PER_MICROTESLA
+                   if MAG_DATASET in f else None)
     except LoadError:
         raise
     except OSError as error:  # h5py raises OSError for non-HDF5 / truncated files
@@ -65,6 +70,7 @@ def load_broad(path: str | Path) -> Recording:
             rate_hz=rate,
             gyro_variance=np.full(3, GYRO_VARIANCE),
             accel_variance=np.full(3, ACCEL_VARIANCE),
+            mag=mag,
         )
     except ValueError as error:
         raise LoadError(f"{path}: inconsistent datasets: {error}") from None

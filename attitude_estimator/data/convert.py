@@ -1,6 +1,7 @@
 """Write a recording into a rosbag2 bag (MCAP, metadata v9 as ROS 2 Jazzy writes), ROS-free.
 
-``python -m attitude_estimator.data.convert INPUT OUTPUT_BAG [--start S] [--duration D]``
+``python -m attitude_estimator.data.convert INPUT OUTPUT_BAG [--start S] [--duration D]
+[--imu-topic T] [--reference-topic T] [--mag-topic T]``
 
 ``INPUT`` is any file of the loader registry (:mod:`.loaders`: BROAD ``.hdf5``, PX4 ``.ulg``,
 a rosbag2 bag); conversion is :func:`~attitude_estimator.data.loaders.load_file` →
@@ -18,6 +19,15 @@ header stamp:
   (BROAD's optical reference).
 * ``/ground_truth/movement`` ``std_msgs/msg/Bool`` per IMU sample (if the recording has
   motion phases: BROAD).
+* ``/imu/mag`` ``sensor_msgs/msg/MagneticField`` (if the recording has a magnetometer), T,
+  frame ``Recording.frame_id``, covariance zero (unknown), at its own stamps (PX4) or the IMU
+  stamps (BROAD); finite rows only.
+
+The metadata's ``custom_data`` records ``Recording.kind`` under
+:data:`~attitude_estimator.data.bags.KIND_KEY`, so the bag reads back with the same kind (a
+motion-capture reference stays truth, a flight controller's estimate an estimate). A bag as
+input is read with the topics ``--imu-topic`` / ``--reference-topic`` / ``--mag-topic``
+choose (:mod:`.bags`; e.g. a MAVROS bag) and written with the topics above.
 
 Stamps: the recording's integer stamps (PX4: the log's µs since boot, ``ns = 1000 · µs``);
 a recording with float times only (BROAD, sample ``k`` at ``k / rate``) is put on a clock
@@ -32,6 +42,7 @@ import argparse
 import dataclasses
 import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -39,13 +50,25 @@ import numpy as np
 from attitude_estimator.data.bags import (
     IMU_TOPIC,
     IMU_TYPE,
+    KIND_KEY,
+    MAG_TOPIC,
+    MAG_TYPE,
     MOVEMENT_TOPIC,
     MOVEMENT_TYPE,
     REFERENCE_TOPIC,
     REFERENCE_TYPE,
+    is_bag,
     typestore,
 )
-from attitude_estimator.data.loaders import DESCRIPTION, load_file
+from attitude_estimator.data.loaders import (
+    DEFAULT_OPTIONS,
+    DESCRIPTION,
+    LoadOptions,
+    add_topic_arguments,
+    load_file,
+    topic_options,
+)
+from attitude_estimator.data.progress import counting, progress_bar
 from attitude_estimator.data.recording import LoadError, Recording
 from attitude_estimator.data.ros_convention import (
     NANOSECONDS_PER_SECOND,
@@ -59,6 +82,7 @@ from attitude_estimator.data.ros_convention import (
 WORLD_FRAME = "world"
 FLOAT_TIME_OFFSET = 1.0  # s added to float-only sample times (BROAD: k / rate)
 QOS_DEPTH = 100  # offered keep-last depth of every topic
+PROGRESS_STEP = 2000  # messages written between two progress updates
 
 
 class ConversionError(Exception):
@@ -135,9 +159,22 @@ def _covariance(variance: np.ndarray | None) -> np.ndarray:
     return covariance
 
 
-def write_bag(recording: Recording, output: Path) -> dict[str, int]:
+def _mag_messages(recording: Recording) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stamps ns (K,), field T (K, 3)) to write on the magnetometer topic, or ``None``."""
+    if recording.mag is None:
+        return None
+    stamps = (recording.mag_stamps_ns if recording.mag_stamps_ns is not None
+              else recording.stamps_ns)
+    finite = np.all(np.isfinite(recording.mag), axis=1)
+    return stamps[finite], recording.mag[finite]
+
+
+def write_bag(recording: Recording, output: Path,
+              progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
     """Write ``recording`` (with integer stamps) as a rosbag2 v9 MCAP bag (zstd chunk
     compression, as rosbag2's ``zstd_fast`` preset); returns ``{topic: message count}``.
+    ``progress`` is called now and then with (messages written since its last call,
+    messages in all).
 
     Raises:
         ConversionError: the bag cannot be created.
@@ -152,6 +189,7 @@ def write_bag(recording: Recording, output: Path) -> dict[str, int]:
     except WriterError as error:
         raise ConversionError(str(error)) from None
     writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    writer.set_custom_data(KIND_KEY, recording.kind)
     unknown = np.zeros(9)
     unknown[0] = -1.0
     gyro_cov = _covariance(recording.gyro_variance)
@@ -165,6 +203,10 @@ def write_bag(recording: Recording, output: Path) -> dict[str, int]:
     if recording.movement is not None:
         topics[2] = (MOVEMENT_TOPIC, MOVEMENT_TYPE)
         events += [(int(t), 2, i) for i, t in enumerate(recording.stamps_ns)]
+    mag = _mag_messages(recording)
+    if mag is not None:
+        topics[3] = (MAG_TOPIC, MAG_TYPE)
+        events += [(int(t), 3, i) for i, t in enumerate(mag[0])]
     events.sort()
     counts = {topic: 0 for topic, _ in topics.values()}
     Vector3, Quaternion = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
@@ -172,10 +214,11 @@ def write_bag(recording: Recording, output: Path) -> dict[str, int]:
         conn = {kind: writer.add_connection(topic, msgtype, typestore=ts,
                                             offered_qos_profiles=[_qos(QOS_DEPTH)])
                 for kind, (topic, msgtype) in topics.items()}
-        for t, kind, i in events:
+        reported = 0
+        for done, (t, kind, i) in enumerate(events, 1):
             header = T["std_msgs/msg/Header"](
                 stamp=T["builtin_interfaces/msg/Time"](*nanoseconds_to_stamp(t)),
-                frame_id=recording.frame_id if kind == 0 else WORLD_FRAME,
+                frame_id=recording.frame_id if kind in (0, 3) else WORLD_FRAME,
             )
             if kind == 0:
                 msg = T[IMU_TYPE](
@@ -190,16 +233,27 @@ def write_bag(recording: Recording, output: Path) -> dict[str, int]:
             elif kind == 1:
                 msg = T[REFERENCE_TYPE](
                     header=header, quaternion=Quaternion(*quaternion_to_ros(reference[1][i])))
-            else:
+            elif kind == 2:
                 msg = T[MOVEMENT_TYPE](data=bool(recording.movement[i]))
+            else:
+                msg = T[MAG_TYPE](header=header, magnetic_field=Vector3(*mag[1][i]),
+                                  magnetic_field_covariance=np.zeros(9))
             writer.write(conn[kind], t, ts.serialize_cdr(msg, msg.__msgtype__))
             counts[topics[kind][0]] += 1
+            if progress is not None and (done - reported >= PROGRESS_STEP
+                                         or done == len(events)):
+                progress(done - reported, len(events))
+                reported = done
     return counts
 
 
 def convert(input_path: str | Path, output: str | Path, start: float | None = None,
-            duration: float | None = None) -> dict[str, int]:
-    """Convert ``input_path`` (any format of :mod:`.loaders`) into the bag ``output``.
+            duration: float | None = None, options: LoadOptions = DEFAULT_OPTIONS,
+            warn: Callable[[str], None] | None = None,
+            progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
+    """Convert ``input_path`` (any format of :mod:`.loaders`, read with ``options``) into the
+    bag ``output``; ``warn`` receives the loader's warnings (e.g. a truncated log), one line
+    each; ``progress`` as for :func:`write_bag`.
 
     Returns ``{topic: message count}``.
 
@@ -215,9 +269,13 @@ def convert(input_path: str | Path, output: str | Path, start: float | None = No
         raise ConversionError(f"{output}: exists already, not overwriting")
     if (start is not None and start < 0) or (duration is not None and duration <= 0):
         raise ConversionError("--start must be >= 0 and --duration > 0")
-    recording = clip(on_bag_clock(load_file(input_path)), start, duration)
+    recording = load_file(input_path, options)
+    for line in recording.warnings:
+        if warn is not None:
+            warn(line)
+    recording = clip(on_bag_clock(recording), start, duration)
     try:
-        return write_bag(recording, output)
+        return write_bag(recording, output, progress)
     except BaseException:
         shutil.rmtree(output, ignore_errors=True)
         raise
@@ -227,15 +285,27 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point; one-line error and exit status 1 on failure."""
     parser = argparse.ArgumentParser(
         prog="python -m attitude_estimator.data.convert",
-        description=f"Convert a recording ({DESCRIPTION}) into a rosbag2 MCAP bag.",
+        description=f"Convert a recording ({DESCRIPTION}) into a rosbag2 MCAP bag\n"
+                    "with the topics /imu/data_raw, /ground_truth/attitude, "
+                    "/ground_truth/movement and /imu/mag\n(those the recording has).",
+        epilog="example:\n  python -m attitude_estimator.data.convert flight.ulg bags/flight "
+               "--start 10 --duration 60",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("input", help=f"the recording: {DESCRIPTION}")
     parser.add_argument("output", help="bag folder to create (must not exist)")
     parser.add_argument("--start", type=float, help="clip start, s after the first IMU sample")
     parser.add_argument("--duration", type=float, help="clip length, s")
+    add_topic_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        counts = convert(args.input, args.output, args.start, args.duration)
+        with progress_bar(f"reading {args.input}", shown=is_bag(Path(args.input))) as reading, \
+                progress_bar(f"writing {args.output}") as writing:
+            counts = convert(args.input, args.output, args.start, args.duration,
+                             topic_options(args, counting(reading)),
+                             warn=lambda line: print(f"convert: warning: {line}",
+                                                     file=sys.stderr),
+                             progress=counting(writing))
     except (ConversionError, LoadError) as error:
         print(f"convert: error: {error}", file=sys.stderr)
         return 1

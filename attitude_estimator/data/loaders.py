@@ -11,15 +11,18 @@ format      what                                                  loader
 =========== ===================================================== ==============================
 
 A new source format is one module with a ``load_<format>(path) -> Recording`` that raises
-:class:`~attitude_estimator.data.recording.LoadError`, plus one :class:`Format` entry here.
+:class:`~attitude_estimator.data.recording.LoadError`, plus one :class:`Format` entry here
+(its loader takes the path and the :class:`LoadOptions`).
 
 :func:`load_file` reads one file (or bag folder); :func:`load` also takes a folder and reads
-every member it recognises. Every failure is a :class:`LoadError` whose message is one line
-naming the file.
+every member it recognises (:func:`expand` lists them). :class:`LoadOptions` choose the topics
+of a bag (the other formats have fixed streams and ignore them). Every failure is a
+:class:`LoadError` whose message is one line naming the file.
 """
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +40,35 @@ def _has_suffix(suffixes: tuple[str, ...]) -> Callable[[Path], bool]:
 
 
 @dataclass(frozen=True)
+class LoadOptions:
+    """Which streams to read where a file holds several (rosbag2 bags; ignored otherwise).
+
+    Attributes:
+        imu_topic: ``sensor_msgs/msg/Imu`` topic of the IMU samples.
+        reference_topic: orientation topic of the reference (see :mod:`.bags`).
+        mag_topic: ``sensor_msgs/msg/MagneticField`` topic of the magnetometer.
+        progress: called now and then with (messages read since its last call, messages in
+            all) while a bag is read.
+
+    ``None`` everywhere: the defaults of :func:`attitude_estimator.data.bags.load_bag`.
+    """
+
+    imu_topic: str | None = None
+    reference_topic: str | None = None
+    mag_topic: str | None = None
+    progress: Callable[[int, int], None] | None = None
+
+
+DEFAULT_OPTIONS = LoadOptions()
+"""Every stream at its default."""
+
+
+def _bag(path: Path, options: LoadOptions) -> Recording:
+    return load_bag(path, options.imu_topic, options.reference_topic, options.mag_topic,
+                    options.progress)
+
+
+@dataclass(frozen=True)
 class Format:
     """One readable file format.
 
@@ -44,19 +76,20 @@ class Format:
         name: short name (``"broad"``, ``"rosbag2"``, ``"px4"``).
         description: what a file of it is, for messages.
         matches: ``path → True`` if the path is a file (or bag folder) of this format.
-        load: ``path → Recording``; raises :class:`LoadError`.
+        load: ``(path, options) → Recording``; raises :class:`LoadError`.
     """
 
     name: str
     description: str
     matches: Callable[[Path], bool]
-    load: Callable[[Path], Recording]
+    load: Callable[[Path, LoadOptions], Recording]
 
 
 FORMATS: tuple[Format, ...] = (
-    Format("broad", "BROAD .hdf5 trial", _has_suffix(broad.SUFFIXES), load_broad),
-    Format("rosbag2", "rosbag2 bag", is_bag, load_bag),
-    Format("px4", "PX4 .ulg log", _has_suffix(px4.SUFFIXES), load_px4),
+    Format("broad", "BROAD .hdf5 trial", _has_suffix(broad.SUFFIXES),
+           lambda path, _: load_broad(path)),
+    Format("rosbag2", "rosbag2 bag", is_bag, _bag),
+    Format("px4", "PX4 .ulg log", _has_suffix(px4.SUFFIXES), lambda path, _: load_px4(path)),
 )
 """Every format the tools read, in the order a path is tried."""
 
@@ -70,7 +103,7 @@ def format_of(path: str | Path) -> Format | None:
     return next((f for f in FORMATS if f.matches(path)), None)
 
 
-def load_file(path: str | Path) -> Recording:
+def load_file(path: str | Path, options: LoadOptions = DEFAULT_OPTIONS) -> Recording:
     """Read one file (or bag folder) of any format in :data:`FORMATS`.
 
     Raises:
@@ -84,22 +117,55 @@ def load_file(path: str | Path) -> Recording:
     if file_format is None:
         raise LoadError(f"{path}: not a {DESCRIPTION.replace(', ', ' or ')}")
     try:
-        return file_format.load(path)
+        return file_format.load(path, options)
     except ImportError as error:
         raise LoadError(f"{path}: cannot read a {file_format.description} ({error})") from None
 
 
-def load(path: str | Path) -> list[Recording]:
-    """Load one file or bag, or every file and bag in a folder (sorted by name; other members
-    are skipped).
+def expand(path: str | Path) -> list[Path]:
+    """The recordings a path names: itself, or for a folder that is not a bag every member
+    of a known format (sorted by name; other members are skipped). A missing path is kept
+    (:func:`load_file` reports it).
 
     Raises:
-        LoadError: as :func:`load_file`, or a folder holding nothing readable.
+        LoadError: a folder holding nothing readable.
     """
     path = Path(path)
     if path.is_dir() and format_of(path) is None:
         members = sorted(p for p in path.iterdir() if format_of(p) is not None)
         if not members:
             raise LoadError(f"{path}: folder holds no {DESCRIPTION}")
-        return [load_file(member) for member in members]
-    return [load_file(path)]
+        return members
+    return [path]
+
+
+def load(path: str | Path, options: LoadOptions = DEFAULT_OPTIONS) -> list[Recording]:
+    """Load one file or bag, or every file and bag in a folder (:func:`expand`).
+
+    Raises:
+        LoadError: as :func:`load_file`, or a folder holding nothing readable.
+    """
+    return [load_file(member, options) for member in expand(path)]
+
+
+def add_topic_arguments(parser: argparse.ArgumentParser, reference: bool = True) -> None:
+    """``--imu-topic``, ``--reference-topic`` (if ``reference``) and ``--mag-topic``: the
+    topics of a bag (:mod:`.bags`), shared by every tool that reads bags."""
+    parser.add_argument("--imu-topic", metavar="TOPIC",
+                        help="bags: the sensor_msgs/Imu topic of the IMU (default /imu/data_raw, "
+                             "else the only Imu topic, else the only */data_raw one)")
+    if reference:
+        parser.add_argument("--reference-topic", metavar="TOPIC",
+                            help="bags: the reference orientation: QuaternionStamped, "
+                                 "PoseStamped, Odometry or an Imu's orientation "
+                                 "(default /ground_truth/attitude)")
+    parser.add_argument("--mag-topic", metavar="TOPIC",
+                        help="bags: the sensor_msgs/MagneticField topic (default /imu/mag, "
+                             "else the only one); carried along, not yet fused")
+
+
+def topic_options(args: argparse.Namespace,
+                  progress: Callable[[int, int], None] | None = None) -> LoadOptions:
+    """The :class:`LoadOptions` of parsed :func:`add_topic_arguments`."""
+    return LoadOptions(args.imu_topic, getattr(args, "reference_topic", None), args.mag_topic,
+                       progress)

@@ -11,6 +11,13 @@
   :func:`attitude_estimator.data.reference.interpolate_reference`, as for a PX4 bag.
 * Noise variances: ``EKF2_GYR_NOISE²`` and ``EKF2_ACC_NOISE²`` from the log's parameters
   (PX4 defaults if absent).
+* Magnetometer (``Recording.mag``, T, FLU, at its own stamps): ``vehicle_magnetometer``
+  (``magnetometer_ga[3]``, calibrated, body FRD; ``timestamp_sample`` where logged), else the
+  older ``sensor_combined.magnetometer_ga[3]`` at ``timestamp +
+  magnetometer_timestamp_relative`` (each magnetometer sample once); gauss × 10⁻⁴ = tesla.
+* A log that ends inside a message (cut off: the logger died, the copy was incomplete) is
+  read as far as it goes, with a warning in ``Recording.warnings`` saying how many IMU
+  samples (and seconds) were read.
 
 Robust to real logs: of several instances (``multi_id``) the one with most samples, repeated
 subscriptions of it merged, timestamps sorted and de-duplicated (first kept); rows with a zero
@@ -20,6 +27,8 @@ non-finite values dropped.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +47,43 @@ NANOSECONDS_PER_MICROSECOND = 1000
 NED_TO_ENU = np.array([0.0, np.sqrt(0.5), np.sqrt(0.5), 0.0])
 FLU_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
 FRD_TO_FLU_AXES = np.array([1.0, -1.0, -1.0])  # multiply a body vector's components
+TESLA_PER_GAUSS = 1e-4
+HEADER_SIZE = 3  # bytes of a ULog message header (msg_size uint16, msg_type uint8)
+TOPICS = ["sensor_combined", "vehicle_attitude", "vehicle_magnetometer"]
+
+
+class _CutDetector(io.RawIOBase):
+    """A read-only file that notes a short read: pyulog stops silently where a log is cut
+    inside a message. It reads a message as a 3-byte header and then its payload, so a log
+    that ends cleanly ends with an empty read of a header; any other short read means the
+    file ends inside a message."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        self._file = path.open("rb")
+        self.cut = False
+
+    def read(self, size: int = -1) -> bytes:
+        data = self._file.read(size)
+        if size >= 0 and len(data) < size and not (size == HEADER_SIZE and not data):
+            self.cut = True
+        return data
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._file.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._file.tell()
+
+    def close(self) -> None:
+        self._file.close()
+        super().close()
 
 
 def topic_rows(ulog: object, name: str) -> dict[str, np.ndarray] | None:
@@ -88,6 +134,30 @@ def _reference(ulog: object) -> tuple[np.ndarray, np.ndarray] | None:
     return t[keep] * NANOSECONDS_PER_MICROSECOND, q_enu
 
 
+def _magnetometer(ulog: object, sensor: dict[str, np.ndarray]
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stamps ns (K,), field T FLU (K, 3)) of the log's magnetometer, or ``None``."""
+    names = tuple(f"magnetometer_ga[{i}]" for i in range(3))
+    mag = topic_rows(ulog, "vehicle_magnetometer")
+    if mag is not None and all(n in mag for n in names):
+        t = mag["timestamp"].astype(np.int64)
+        if "timestamp_sample" in mag:
+            t = np.where(mag["timestamp_sample"] > 0, mag["timestamp_sample"].astype(np.int64), t)
+    elif all(n in sensor for n in names) and "magnetometer_timestamp_relative" in sensor:
+        mag, relative = sensor, sensor["magnetometer_timestamp_relative"].astype(np.int64)
+        t = np.where(relative != RELATIVE_TIMESTAMP_INVALID, mag["timestamp"] + relative, 0)
+    else:
+        return None
+    field = np.column_stack([mag[n] for n in names]).astype(np.float64)
+    order = np.argsort(t, kind="stable")
+    t, field = t[order], field[order]
+    keep = np.r_[True, np.diff(t) > 0] & (t > 0) & np.all(np.isfinite(field), axis=1)
+    if not keep.any():
+        return None
+    return (t[keep] * NANOSECONDS_PER_MICROSECOND,
+            field[keep] * FRD_TO_FLU_AXES * TESLA_PER_GAUSS)
+
+
 def load_px4(path: str | Path) -> Recording:
     """Read a PX4 ULog into a :class:`Recording` (see module doc): kind ``"px4"`` if the log
     has a usable ``vehicle_attitude``, else ``"imu"`` (no reference).
@@ -99,13 +169,16 @@ def load_px4(path: str | Path) -> Recording:
 
     path = Path(path)
     try:
-        ulog = ULog(str(path), ["sensor_combined", "vehicle_attitude"])
+        with _CutDetector(path) as log_file, contextlib.redirect_stdout(io.StringIO()) as said:
+            ulog = ULog(log_file, TOPICS)  # pyulog prints its warnings: collected in `said`
+            cut = log_file.cut
     except Exception as error:  # pyulog raises many types for a bad file
         reason = " ".join(str(error).split()) or type(error).__name__
         raise LoadError(f"{path}: not a readable PX4 ULog ({reason})") from None
     imu = topic_rows(ulog, "sensor_combined")
     if imu is None or len(imu["timestamp"]) == 0:
-        raise LoadError(f"{path}: log has no sensor_combined samples")
+        where = " before its first one (truncated)" if cut or ulog.file_corruption else ""
+        raise LoadError(f"{path}: log has no sensor_combined samples{where}")
     gyro = _vector(imu, ("gyro_rad", "gyro_rad_s"), path) * FRD_TO_FLU_AXES
     accel = _vector(imu, ("accelerometer_m_s2",), path) * FRD_TO_FLU_AXES
     ok = np.all(np.isfinite(gyro), axis=1) & np.all(np.isfinite(accel), axis=1)
@@ -121,6 +194,16 @@ def load_px4(path: str | Path) -> Recording:
     accel_noise = float(params.get("EKF2_ACC_NOISE", ACCEL_NOISE))
     reference = _reference(ulog)
     ref_ns, ref_q = reference if reference is not None else (None, None)
+    magnetometer = _magnetometer(ulog, imu)
+    mag_ns, mag = magnetometer if magnetometer is not None else (None, None)
+    warnings = []
+    if cut or ulog.file_corruption:
+        span = (stamps_ns[-1] - stamps_ns[0]) * 1e-9
+        what = "ends inside a message (truncated)" if cut else "is corrupt"
+        warnings.append(f"{path}: the log {what}: read {len(stamps_ns)} IMU samples "
+                        f"({span:.1f} s) up to where it could be parsed")
+    elif said.getvalue().strip():
+        warnings.append(f"{path}: pyulog: {' '.join(said.getvalue().split())}")
     return Recording(
         name=path.stem,
         stamps=stamps,
@@ -135,4 +218,8 @@ def load_px4(path: str | Path) -> Recording:
         reference_samples=ref_q,
         gyro_variance=np.full(3, gyro_noise**2),
         accel_variance=np.full(3, accel_noise**2),
+        mag=mag,
+        mag_stamps_ns=mag_ns,
+        reference_name="" if reference is None else "vehicle_attitude (PX4 EKF2)",
+        warnings=tuple(warnings),
     )

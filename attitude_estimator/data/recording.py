@@ -3,7 +3,22 @@
 ROS-free. The loaders of :mod:`.loaders` (one module per file format: :mod:`.broad`,
 :mod:`.bags`, :mod:`.px4`) return a :class:`Recording`; the estimator's batch function,
 :mod:`attitude_estimator.evaluation` and the bag writer :mod:`.convert` consume one. Every
-loading failure is a :class:`LoadError`.
+loading failure is a :class:`LoadError`; what a loader could read but doubts (a truncated
+log) is a line in ``Recording.warnings``.
+
+What a reference is (``kind``), and so whether it may lag the gyro:
+
+========== ============================================================ ==========
+kind       reference                                                    nature
+========== ============================================================ ==========
+``broad``  BROAD's optical motion capture (bags with motion phases too)  truth
+``truth``  any other external reference (motion capture ``PoseStamped``  truth
+           / ``Odometry`` / ``QuaternionStamped`` chosen from a bag)
+``px4``    PX4's EKF2 ``vehicle_attitude`` (``.ulg``, converted bags)    estimate
+``estimate`` an estimate from the same IMU (``Imu`` orientation, e.g.    estimate
+           MAVROS ``/mavros/imu/data``)
+``imu``    no reference                                                 —
+========== ============================================================ ==========
 """
 
 from __future__ import annotations
@@ -16,6 +31,12 @@ import numpy as np
 
 class LoadError(Exception):
     """A recording cannot be loaded; ``str(error)`` is a one-line message naming the file."""
+
+
+KINDS = ("broad", "truth", "px4", "estimate", "imu")
+"""Every ``Recording.kind`` (see the module doc)."""
+ESTIMATE_KINDS = frozenset({"px4", "estimate"})
+"""Kinds whose reference is an estimate computed from the same IMU (it lags the gyro)."""
 
 
 @dataclass
@@ -33,8 +54,9 @@ class Recording:
             recording has no reference.
         movement: (N,) bool, samples that count for errors (BROAD's motion phases); ``None``
             means every sample counts.
-        kind: what the reference is: ``"broad"`` (optical ground truth), ``"px4"`` (PX4 EKF2
-            estimate: a reference, not truth) or ``"imu"`` (no reference).
+        kind: what the reference is, one of :data:`KINDS` (module doc): ``"broad"`` /
+            ``"truth"`` (ground truth), ``"px4"`` / ``"estimate"`` (an estimate from the same
+            IMU: a reference, not truth) or ``"imu"`` (no reference).
         source: where it was read from (path as text).
         frame_id: the IMU frame (``imu_link`` for converted bags).
         rate_hz: nominal sampling rate, Hz (0 if unknown).
@@ -48,6 +70,14 @@ class Recording:
             ``reference_stamps_ns``.
         gyro_variance: (3,) per-axis gyro noise variance, (rad/s)², or ``None`` if unknown.
         accel_variance: (3,) per-axis accelerometer noise variance, (m/s²)², or ``None``.
+        mag: (K, 3) magnetic field, T (tesla), sensor frame, or ``None`` (no magnetometer).
+            Carried through loading, decimation and conversion; no estimate uses it yet.
+        mag_stamps_ns: (K,) int64 stamps of ``mag``, ns; ``None`` with a ``mag`` means the
+            field was sampled with the IMU (``K = N``, row ``k`` at ``stamps[k]``: BROAD).
+        reference_name: what the reference is, for messages (e.g. ``"/mavros/imu/data
+            (Imu orientation)"``); empty when there is none.
+        warnings: one-line warnings of the loader (e.g. a truncated log and how many
+            samples were read); the tools print them.
     """
 
     name: str
@@ -65,6 +95,10 @@ class Recording:
     reference_samples: np.ndarray | None = None
     gyro_variance: np.ndarray | None = None
     accel_variance: np.ndarray | None = None
+    mag: np.ndarray | None = None
+    mag_stamps_ns: np.ndarray | None = None
+    reference_name: str = ""
+    warnings: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.stamps)
@@ -84,12 +118,46 @@ class Recording:
             m = len(self.reference_stamps_ns)
             shapes["reference_stamps_ns"] = (self.reference_stamps_ns, (m,))
             shapes["reference_samples"] = (self.reference_samples, (m, 4))
+        if self.kind not in KINDS:
+            raise ValueError(f"{self.name}: kind must be one of {', '.join(KINDS)}, "
+                             f"got {self.kind!r}")
+        if self.mag is None and self.mag_stamps_ns is not None:
+            raise ValueError(f"{self.name}: mag_stamps_ns without mag")
+        if self.mag is not None:
+            k = n if self.mag_stamps_ns is None else len(self.mag_stamps_ns)
+            shapes["mag"] = (self.mag, (k, 3))
         for field, (value, shape) in shapes.items():
             if value is not None and np.shape(value) != shape:
                 raise ValueError(f"{self.name}: {field} must be {shape}, got {np.shape(value)}")
 
     def __len__(self) -> int:
         return len(self.stamps)
+
+    @property
+    def reference_is_estimate(self) -> bool:
+        """True if the reference is an estimate from the same IMU (kind ``px4`` /
+        ``estimate``), which lags the gyro; false for ground truth or no reference."""
+        return self.kind in ESTIMATE_KINDS
+
+    def decimate(self, factor: int) -> Recording:
+        """Every ``factor``-th IMU sample (``0, factor, 2·factor, …``), as a sensor sampling at
+        ``rate_hz / factor`` would give them: everything per IMU sample (reference,
+        movement, a magnetometer sampled with the IMU) is decimated alike; streams at their
+        own stamps (``reference_samples``, ``mag`` with ``mag_stamps_ns``) stay as they are.
+
+        Raises:
+            ValueError: ``factor < 1``.
+        """
+        if factor < 1:
+            raise ValueError(f"decimation factor must be >= 1, got {factor}")
+        if factor == 1:
+            return self
+        keep = slice(None, None, factor)
+        changes = {f: None if getattr(self, f) is None else getattr(self, f)[keep]
+                   for f in ("stamps", "gyro", "accel", "reference", "movement", "stamps_ns")}
+        if self.mag is not None and self.mag_stamps_ns is None:
+            changes["mag"] = self.mag[keep]
+        return dataclasses.replace(self, rate_hz=self.rate_hz / factor, **changes)
 
     def between(self, start_ns: int, stop_ns: int) -> Recording:
         """The samples (and reference samples) stamped in ``[start_ns, stop_ns)``, ns.
@@ -110,6 +178,13 @@ class Recording:
             inside = (self.reference_stamps_ns >= start_ns) & (self.reference_stamps_ns < stop_ns)
             changes["reference_stamps_ns"] = self.reference_stamps_ns[inside]
             changes["reference_samples"] = self.reference_samples[inside]
+        if self.mag is not None:
+            if self.mag_stamps_ns is None:
+                changes["mag"] = self.mag[keep]
+            else:
+                inside = (self.mag_stamps_ns >= start_ns) & (self.mag_stamps_ns < stop_ns)
+                changes["mag"] = self.mag[inside]
+                changes["mag_stamps_ns"] = self.mag_stamps_ns[inside]
         return dataclasses.replace(self, **changes)
 
 

@@ -5,14 +5,19 @@ Stamps are integer nanoseconds (as bags and PX4 logs hold them), so matching is 
 * :func:`match_exact` — the same stamp or nothing (BROAD bags, whose reference shares the IMU
   clock; estimates captured from a replay);
 * :func:`interpolate_reference` — slerp between the two neighbouring samples (PX4's EKF2
-  attitude at its own rate), used alike for PX4 bags and for PX4 ``.ulg`` logs.
+  attitude at its own rate), used alike for PX4 bags and for PX4 ``.ulg`` logs;
+* :func:`shift_reference` — a recording whose reference is moved earlier in time by its lag
+  behind the gyro (re-stamped, then interpolated to the IMU stamps again).
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from attitude_estimator.core import quaternion as quat
+from attitude_estimator.data.recording import Recording
 
 MAX_REFERENCE_GAP = 1.0  # s: no interpolation across longer reference dropouts
 
@@ -71,3 +76,34 @@ def interpolate_reference(
     q[(span > MAX_REFERENCE_GAP * 1e9) & ~on_sample] = np.nan
     out[inside] = q
     return out
+
+
+def shift_reference(recording: Recording, lag: float) -> Recording:
+    """``recording`` with its reference moved ``lag`` s earlier: a reference that shows at
+    stamp ``t`` the attitude of ``t − lag`` (it lags the gyro by ``lag``) is re-stamped to
+    ``t − lag`` and slerped to the IMU stamps again (:func:`interpolate_reference`).
+
+    The reference samples are taken at their own stamps (``reference_stamps_ns``) when the
+    recording has them, else the finite rows of ``reference`` at the IMU stamps (rounded to
+    the nanosecond when the recording has float times only). Every other field is unchanged;
+    ``lag = 0`` returns ``recording`` itself.
+
+    Raises:
+        ValueError: the recording has no reference.
+    """
+    if recording.reference is None:
+        raise ValueError(f"{recording.name}: no reference to shift")
+    if lag == 0.0:
+        return recording
+    target = (recording.stamps_ns if recording.stamps_ns is not None
+              else np.round(recording.stamps * 1e9).astype(np.int64))
+    if recording.reference_stamps_ns is not None:
+        ref_ns, ref_q = recording.reference_stamps_ns, recording.reference_samples
+    else:
+        finite = np.all(np.isfinite(recording.reference), axis=1)
+        ref_ns, ref_q = target[finite], recording.reference[finite]
+    shifted = ref_ns - np.int64(round(lag * 1e9))
+    changes = {"reference": interpolate_reference(target, shifted, ref_q)}
+    if recording.reference_stamps_ns is not None:
+        changes["reference_stamps_ns"] = shifted
+    return dataclasses.replace(recording, **changes)

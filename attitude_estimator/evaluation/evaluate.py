@@ -3,34 +3,44 @@
 Usage::
 
     python -m attitude_estimator.evaluation.evaluate PATH... [--json FILE] [--estimates DIR]
-        [--plot DIR] [--param NAME=VALUE ...] [--compare vqf,fusion,madgwick]
+        [--plot DIR] [--param NAME=VALUE ...] [--compare vqf,fusion,madgwick] [--decimate K]
+        [--jobs N] [--imu-topic T] [--reference-topic T] [--mag-topic T]
+        [--reference-kind auto|truth|estimate] [--reference-lag auto|MS]
 
 ``PATH`` is any file of the loader registry (:mod:`attitude_estimator.data.loaders`: a BROAD
-``.hdf5`` trial, a rosbag2 bag, a PX4 ``.ulg`` log) or a folder of them. Each recording runs
-through :func:`attitude_estimator.core.estimator.estimate_batch` (the node's code path); the
-table gives per trial the inclination RMSE over the motion phases (degrees, BROAD's 6D metric,
-:mod:`.metrics`) and the mean over trials; for PX4 logs and bags also the RMS roll / pitch
-difference to PX4's EKF2. Estimates in another world frame (``--param world_frame=ned``) are
-turned back to ENU (:mod:`attitude_estimator.core.frames`) before scoring.
+``.hdf5`` trial, a rosbag2 bag — topics chosen with ``--imu-topic`` / ``--reference-topic``
+/ ``--mag-topic`` — a PX4 ``.ulg`` log) or a folder of them. Each recording runs through
+:func:`attitude_estimator.evaluation.trial.evaluate_path`: decimated (``--decimate K`` keeps
+every K-th IMU sample, reference and motion phases alike), the reference's lag behind the
+gyro measured and — for estimate references only — removed (:mod:`.trial` states the
+policy), then :func:`~attitude_estimator.core.batch.estimate_batch` (the node's code path)
+and the peers with our ``gyro_latency`` and ``gyro_sampling`` (:mod:`.peers`). The table
+(:mod:`.report`) gives per recording the inclination RMSE over the motion phases (degrees,
+BROAD's 6D metric, :mod:`.metrics`), for estimate references the RMS roll / pitch
+difference, and the measured lag. Estimates in another world frame (``--param
+world_frame=ned``) are turned back to ENU before scoring. ``--jobs N`` evaluates N
+recordings at a time in worker processes (:mod:`.jobs`), with exactly the serial result.
 
-Outputs:
+Outputs (folders must exist: nothing is created silently):
 
 * ``--json FILE``: ``{"trials": {trial: {"inclination_rmse_deg", "samples", "scored_samples",
-  "coverage", "kind", "source", ["roll_rms_deg", "pitch_rms_deg", "roll_pitch_rms_deg"],
-  ["peers": {peer: {...}}]}}, "mean_inclination_rmse_deg", ["peers_mean_inclination_rmse_deg"],
-  "parameters", "throughput_samples_per_s"}`` (NaN → null).
+  "coverage", "kind", "source", "reference", "reference_lag_ms",
+  "reference_lag_correlation", "reference_lag_removed_ms", ["roll_rms_deg", "pitch_rms_deg",
+  "roll_pitch_rms_deg"], ["peers": {peer: {...}}]}}, "mean_inclination_rmse_deg",
+  ["peers_mean_inclination_rmse_deg", "peer_treatment"], "parameters", "decimate",
+  "reference_lag", "throughput_samples_per_s"}`` (NaN → null).
 * ``--estimates DIR``: ``DIR/<trial>.csv``, one row per IMU sample in input order
   (:func:`attitude_estimator.data.estimates_csv.write_estimates`): the estimator's output as
   is (sensor → its ``world_frame``), NaN before the first estimate.
 * ``--plot DIR``: ``DIR/<trial>_error.png`` (error over time, motion phases shaded) and
   ``DIR/summary.png`` (RMSE per trial, ours vs peers), see :mod:`.plots`.
-* ``--compare``: peers from :mod:`.peers`, scored with the same metric, as extra columns.
 
 The throughput line times only :func:`estimate_batch` (samples / s). A tqdm progress bar goes to
-stderr when it is a terminal.
+stderr when it is a terminal; loader warnings (e.g. a truncated log) go to stderr.
 
-Exit status: 0 on success, 1 when an input cannot be read (one-line message, no traceback),
-2 for bad command-line arguments (unknown / invalid ``--param``, unknown peer).
+Exit status: 0 on success, 1 when an input cannot be read or an output not written (one-line
+message, no traceback), 2 for bad command-line arguments (unknown / invalid ``--param``,
+unknown peer, bad ``--decimate`` / ``--jobs`` / ``--reference-lag``).
 """
 
 from __future__ import annotations
@@ -38,24 +48,35 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
+import os
 import sys
-import time
 import typing
 from pathlib import Path
 
-import numpy as np
-
 from attitude_estimator.data.estimates_csv import write_estimates
-from attitude_estimator.data.loaders import DESCRIPTION, load
-from attitude_estimator.data.recording import LoadError, Recording
-from attitude_estimator.evaluation import metrics
+from attitude_estimator.data.loaders import (
+    DESCRIPTION,
+    add_topic_arguments,
+    expand,
+    topic_options,
+)
+from attitude_estimator.data.recording import LoadError
 from attitude_estimator.evaluation.peers import PeerError
+from attitude_estimator.evaluation.trial import AUTO, REFERENCE_KINDS, Settings, TrialResult
 
 if typing.TYPE_CHECKING:
     from attitude_estimator.core.parameters import EstimatorParameters
 
-OURS = "ours"
+EXAMPLE = """examples:
+  python -m attitude_estimator.evaluation.evaluate ../shared/datasets/broad --compare vqf --jobs 2
+  python -m attitude_estimator.evaluation.evaluate flight_mavros_bag \\
+      --imu-topic /mavros/imu/data_raw --reference-topic /mavros/imu/data
+
+lag policy: the reference's lag behind the gyro is measured on every recording and printed;
+it is removed (the reference shifted) only for references of kind "estimate" (PX4's EKF2,
+an Imu orientation such as /mavros/imu/data: computed from the same IMU), for every filter
+alike. Optical / motion-capture references are truth: never shifted; there the measured
+value is the IMU's own delay, for choosing gyro_latency."""
 TRUE_WORDS = {"true", "1", "yes", "on"}
 FALSE_WORDS = {"false", "0", "no", "off"}
 
@@ -76,17 +97,31 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m attitude_estimator.evaluation.evaluate",
         description=f"Evaluate the attitude estimator on recordings ({DESCRIPTION}).",
+        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("paths", nargs="+", metavar="PATH",
                         help=f"a recording ({DESCRIPTION}), or a folder of them")
     parser.add_argument("--json", metavar="FILE", type=Path, help="write the results as JSON")
     parser.add_argument("--estimates", metavar="DIR", type=Path,
-                        help="write DIR/<trial>.csv (t,qw,qx,qy,qz) per trial")
-    parser.add_argument("--plot", metavar="DIR", type=Path, help="write PNG figures to DIR")
+                        help="write DIR/<trial>.csv (t,qw,qx,qy,qz) per trial (DIR must exist)")
+    parser.add_argument("--plot", metavar="DIR", type=Path,
+                        help="write PNG figures to DIR (must exist)")
     parser.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
-                        help="override an EstimatorParameters field (repeatable)")
+                        help="override an EstimatorParameters field (repeatable); "
+                             "gyro_latency and gyro_sampling apply to the peers too")
     parser.add_argument("--compare", metavar="PEERS", default="",
                         help="comma-separated peers to run on the same data: vqf,fusion,madgwick")
+    parser.add_argument("--decimate", metavar="K", type=int, default=1,
+                        help="keep every K-th IMU sample (reference, motion phases alike)")
+    parser.add_argument("--jobs", metavar="N", type=int, default=1,
+                        help="recordings evaluated at a time in worker processes (0: one per "
+                             "CPU); the result is exactly the serial one")
+    add_topic_arguments(parser)
+    parser.add_argument("--reference-kind", choices=REFERENCE_KINDS, default="auto",
+                        help="what the references are (default: as read; see lag policy)")
+    parser.add_argument("--reference-lag", metavar="auto|MS", default=AUTO,
+                        help="auto (default, see lag policy) or a fixed shift of every "
+                             "reference in ms (0: none)")
     return parser
 
 
@@ -149,60 +184,47 @@ def parse_peers(text: str) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-# --- evaluation ----------------------------------------------------------------------------
+# --- main ----------------------------------------------------------------------------------
 
 
-@dataclasses.dataclass
-class TrialResult:
-    """Outcome of one recording: estimates and scores of ours and of each peer."""
-
-    recording: Recording
-    estimate: np.ndarray  # (N, 4) as the estimator outputs it (its world frame)
-    estimate_enu: np.ndarray  # (N, 4) sensor → ENU, what is scored
-    scores: metrics.TrialMetrics | None
-    seconds: float
-    peer_estimates: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
-    peer_scores: dict[str, metrics.TrialMetrics] = dataclasses.field(default_factory=dict)
+def _existing_folder(directory: Path | None, option: str) -> None:
+    """Refuse an output folder that does not exist (raises InputError)."""
+    if directory is not None and not directory.is_dir():
+        what = "not a folder" if directory.exists() else "no such folder (create it first)"
+        raise InputError(f"{option} {directory}: {what}")
 
 
-def to_enu(estimate: np.ndarray, world_frame: str) -> np.ndarray:
-    """(N, 4) sensor → ENU quaternions from the estimator's output in ``world_frame`` (one of
-    :data:`attitude_estimator.core.frames.WORLD_FRAMES`): unchanged for ENU, ``r* ⊗ q``
-    otherwise; NaN rows stay NaN."""
-    from attitude_estimator.core.frames import world_frame as frame
-
-    return frame(world_frame).orientations_to_enu(estimate)
-
-
-def evaluate_recording(
-    recording: Recording, parameters: EstimatorParameters, peers: list[str]
-) -> TrialResult:
-    """Run our estimator (timed) and every peer on ``recording`` and score them."""
-    from attitude_estimator.core.batch import estimate_batch
-
-    start = time.perf_counter()
-    batch = estimate_batch(recording.stamps, recording.gyro, recording.accel, parameters)
-    seconds = time.perf_counter() - start
-    estimate = np.asarray(batch.quaternions, dtype=np.float64)
-    enu = to_enu(estimate, parameters.world_frame)
-    scored = recording.reference is not None
-    result = TrialResult(recording, estimate, enu,
-                         metrics.evaluate_trial(enu, recording) if scored else None, seconds)
-    if peers:
-        from attitude_estimator.evaluation.peers import run_peer
-
-        for name in peers:
-            result.peer_estimates[name] = run_peer(name, recording)
-            if scored:
-                result.peer_scores[name] = metrics.evaluate_trial(
-                    result.peer_estimates[name], recording)
-    return result
+def parse_lag(text: str) -> str | float:
+    """``--reference-lag``: ``"auto"`` or a number of ms → ``"auto"`` or seconds."""
+    if text.strip().lower() == AUTO:
+        return AUTO
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--reference-lag: expected auto or a number of ms, got {text!r}"
+                         ) from None
+    if not abs(value) < 1e4:
+        raise UsageError(f"--reference-lag: {text} ms is not a plausible lag")
+    return value * 1e-3
 
 
-def _unique_names(recordings: list[Recording]) -> None:
-    """Make trial names unique (a folder of bags may repeat a stem)."""
+def settings_of(args: argparse.Namespace) -> Settings:
+    """The run's :class:`Settings` from the parsed arguments; raises UsageError."""
+    if args.decimate < 1:
+        raise UsageError(f"--decimate: expected an integer >= 1, got {args.decimate}")
+    if args.jobs < 0:
+        raise UsageError(f"--jobs: expected an integer >= 0, got {args.jobs}")
+    return Settings(parameters=parse_parameters(args.param),
+                    peers=tuple(parse_peers(args.compare)), options=topic_options(args),
+                    decimate=args.decimate, reference_lag=parse_lag(args.reference_lag),
+                    reference_kind=args.reference_kind)
+
+
+def _unique_names(results: list[TrialResult]) -> None:
+    """Make trial names unique (a folder of bags may repeat a stem), in input order."""
     seen: dict[str, int] = {}
-    for rec in recordings:
+    for result in results:
+        rec = result.recording
         if rec.name in seen:
             seen[rec.name] += 1
             rec.name = f"{rec.name}_{seen[rec.name]}"
@@ -210,182 +232,45 @@ def _unique_names(recordings: list[Recording]) -> None:
             seen[rec.name] = 1
 
 
-def _finite_mean(values: list[float]) -> float:
-    """Mean of the finite values (NaN if none)."""
-    values = [v for v in values if v is not None and math.isfinite(v)]
-    return float(np.mean(values)) if values else float("nan")
-
-
-# --- outputs -------------------------------------------------------------------------------
-
-
-def _fmt(value: float | None, width: int = 9) -> str:
-    if value is None or not math.isfinite(value):
-        return f"{'-':>{width}}"
-    return f"{value:>{width}.3f}"
-
-
-def format_table(results: list[TrialResult], peers: list[str], throughput: float) -> str:
-    """The text table printed to stdout (degrees)."""
-    has_px4 = any(r.recording.kind == "px4" for r in results)
-    name_width = max([len("trial"), len("mean"), *(len(r.recording.name) for r in results)])
-    head = f"{'trial':<{name_width}}  {'samples':>8}  {OURS:>9}" + "".join(
-        f"  {p:>9}" for p in peers)
-    if has_px4:
-        head += f"  {'roll':>9}  {'pitch':>9}  {'roll+pitch':>10}"
-    lines = ["inclination RMSE over motion phases (deg)"
-             + ("; PX4: RMS roll/pitch difference to EKF2 (deg), ours" if has_px4 else ""),
-             head, "-" * len(head)]
-    for r in results:
-        s = r.scores
-        line = f"{r.recording.name:<{name_width}}  {len(r.recording):>8}  " + _fmt(
-            s.inclination_rmse_deg if s else None)
-        line += "".join("  " + _fmt(r.peer_scores[p].inclination_rmse_deg
-                                    if p in r.peer_scores else None) for p in peers)
-        if has_px4:
-            line += "  " + _fmt(s.roll_rms_deg if s else None) + "  " + _fmt(
-                s.pitch_rms_deg if s else None) + "  " + _fmt(
-                s.roll_pitch_rms_deg if s else None, 10)
-        lines.append(line)
-    lines.append("-" * len(head))
-    total = sum(len(r.recording) for r in results)
-    mean = f"{'mean':<{name_width}}  {total:>8}  " + _fmt(
-        _finite_mean([r.scores.inclination_rmse_deg for r in results if r.scores]))
-    mean += "".join("  " + _fmt(_finite_mean(
-        [r.peer_scores[p].inclination_rmse_deg for r in results if p in r.peer_scores]))
-        for p in peers)
-    if has_px4:
-        px4 = [r.scores for r in results if r.scores and r.recording.kind == "px4"]
-        mean += "".join("  " + _fmt(_finite_mean([getattr(s, k) for s in px4]), w)
-                        for k, w in (("roll_rms_deg", 9), ("pitch_rms_deg", 9),
-                                     ("roll_pitch_rms_deg", 10)))
-    lines.append(mean)
-    lines.append(f"estimator throughput: {throughput:,.0f} samples/s ({total} samples)")
-    return "\n".join(lines)
-
-
-def _json_number(value: float) -> float | None:
-    return value if math.isfinite(value) else None
-
-
-def _json_scores(scores: metrics.TrialMetrics) -> dict:
-    return {k: _json_number(v) if isinstance(v, float) else v
-            for k, v in scores.as_dict().items()}
-
-
-def results_json(results: list[TrialResult], peers: list[str], parameters: EstimatorParameters,
-                 throughput: float) -> dict:
-    """The ``--json`` document (NaN written as null)."""
-    trials: dict[str, dict] = {}
-    for r in results:
-        entry: dict = {"inclination_rmse_deg": None, "samples": len(r.recording)}
-        if r.scores:
-            entry.update(_json_scores(r.scores))
-        entry["kind"] = r.recording.kind
-        entry["source"] = r.recording.source
-        if peers:
-            entry["peers"] = {p: _json_scores(r.peer_scores[p]) for p in peers
-                              if p in r.peer_scores}
-        trials[r.recording.name] = entry
-    scored = [r for r in results if r.scores]
-    document = {
-        "trials": trials,
-        "mean_inclination_rmse_deg": _json_number(
-            _finite_mean([r.scores.inclination_rmse_deg for r in scored])),
-    }
-    if peers:
-        document["peers_mean_inclination_rmse_deg"] = {
-            p: _json_number(_finite_mean(
-                [r.peer_scores[p].inclination_rmse_deg for r in scored if p in r.peer_scores]))
-            for p in peers}
-    document["parameters"] = dataclasses.asdict(parameters)
-    document["throughput_samples_per_s"] = _json_number(throughput)
-    return document
-
-
-def write_plots(directory: Path, results: list[TrialResult], peers: list[str]) -> list[Path]:
-    """Per trial the error over time; one summary bar chart (ours vs peers)."""
-    from attitude_estimator.evaluation import plots
-
-    written = []
-    table: dict[str, dict[str, float]] = {}
-    for r in results:
-        rec = r.recording
-        if r.scores is None:
-            continue
-        estimates = {OURS: r.estimate_enu, **{p: r.peer_estimates[p] for p in peers}}
-        errors = {k: np.degrees(metrics.inclination_error(q, rec.reference))
-                  for k, q in estimates.items()}
-        rmse = {OURS: r.scores.inclination_rmse_deg,
-                **{p: r.peer_scores[p].inclination_rmse_deg for p in peers}}
-        table[rec.name] = rmse
-        written.append(plots.plot_trial_errors(
-            directory / f"{rec.name}_error.png", f"{rec.name} ({rec.kind})",
-            rec.stamps - rec.stamps[0], errors, rmse, rec.movement,
-            "PX4 EKF2" if rec.kind == "px4" else "optical reference"))
-    if table:
-        written.append(plots.plot_summary(directory / "summary.png", table))
-    return written
-
-
-# --- main ----------------------------------------------------------------------------------
-
-
-def _prepare_dir(directory: Path | None) -> None:
-    """Create an output folder (if given); raises InputError."""
-    if directory is None:
-        return
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise InputError(f"{directory}: cannot create folder ({error.strerror})") from None
-
-
 def run(args: argparse.Namespace) -> int:
     """Load, evaluate, print the table and write the requested outputs; returns 0."""
-    parameters = parse_parameters(args.param)
-    peers = parse_peers(args.compare)
+    settings = settings_of(args)
     try:
         from attitude_estimator.core import estimator  # noqa: F401 - fail early, before any work
     except ImportError as error:
         raise InputError(f"cannot import the estimator ({error})") from None
+    from attitude_estimator.evaluation.jobs import evaluate_all
     from attitude_estimator.evaluation.peers import check_available
+    from attitude_estimator.evaluation.report import format_table, results_json, write_plots
 
-    check_available(peers)
-    recordings: list[Recording] = []
-    for path in args.paths:
-        recordings.extend(load(path))
-    _unique_names(recordings)
-    for directory in (args.estimates, args.plot):
-        _prepare_dir(directory)
-
-    from tqdm import tqdm
-
-    results = []
-    total = sum(len(r) for r in recordings)
-    with tqdm(total=total, unit="sample", unit_scale=True, file=sys.stderr, disable=None,
-              desc="evaluating") as bar:
-        for rec in recordings:
-            bar.set_postfix_str(rec.name, refresh=False)
-            results.append(evaluate_recording(rec, parameters, peers))
-            bar.update(len(rec))
+    check_available(list(settings.peers))
+    _existing_folder(args.estimates, "--estimates")
+    _existing_folder(args.plot, "--plot")
+    if args.json is not None:
+        _existing_folder(args.json.parent, "--json")
+    paths = [member for path in args.paths for member in expand(path)]
+    results = evaluate_all(paths, settings, args.jobs or os.cpu_count() or 1)
+    _unique_names(results)
+    for result in results:
+        for line in result.recording.warnings:
+            print(f"evaluate: warning: {line}", file=sys.stderr)
+    total = sum(len(r.recording) for r in results)
     seconds = sum(r.seconds for r in results)
     throughput = total / seconds if seconds > 0 else float("inf")
-
-    print(format_table(results, peers, throughput))
-    if args.estimates is not None:
-        for r in results:
-            write_estimates(args.estimates / f"{r.recording.name}.csv", r.recording.stamps,
-                            r.estimate)
-    if args.plot is not None:
-        write_plots(args.plot, results, peers)
-    if args.json is not None:
-        document = results_json(results, peers, parameters, throughput)
-        try:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
+    peers = list(settings.peers)
+    print(format_table(results, peers, throughput, settings))
+    try:
+        if args.estimates is not None:
+            for r in results:
+                write_estimates(args.estimates / f"{r.recording.name}.csv",
+                                r.recording.stamps, r.estimate)
+        if args.plot is not None:
+            write_plots(args.plot, results, peers)
+        if args.json is not None:
+            document = results_json(results, peers, settings.parameters, throughput, settings)
             args.json.write_text(json.dumps(document, indent=2) + "\n")
-        except OSError as error:
-            raise InputError(f"{args.json}: cannot write ({error.strerror})") from None
+    except OSError as error:
+        raise InputError(f"{error.filename}: cannot write ({error.strerror})") from None
     return 0
 
 

@@ -6,7 +6,8 @@ Splitting it into a rotation about the vertical ``z`` (heading, unobservable wit
 magnetometer) and the rest, the remaining tilt angle is ``2·arccos(√(e_w² + e_z²))`` (rad):
 a pure heading offset gives 0, a tilt of θ about a horizontal axis gives θ.
 
-Roll/pitch differences (for PX4 logs, whose reference is PX4's own EKF2, not truth) compare the
+Roll/pitch differences (for references that are an estimate from the same IMU, e.g. PX4's own
+EKF2 or a MAVROS ``imu/data``, not truth: ``Recording.reference_is_estimate``) compare the
 ZYX Euler roll and pitch (:func:`attitude_estimator.core.quaternion.to_euler`), which do not depend
 on heading either; differences are wrapped to (−180°, 180°].
 
@@ -96,8 +97,9 @@ class TrialMetrics:
         samples: IMU samples in the recording (= estimate rows).
         scored_samples: samples that entered the RMS (in ``movement``, both quaternions valid).
         coverage: ``scored_samples`` / samples inside ``movement``.
-        roll_rms_deg, pitch_rms_deg: RMS roll / pitch difference (PX4 references only).
-        roll_pitch_rms_deg: ``√(mean(Δroll² + Δpitch²) / 2)`` (PX4 references only).
+        roll_rms_deg, pitch_rms_deg: RMS roll / pitch difference (estimate references only:
+            PX4, ``Imu`` orientation).
+        roll_pitch_rms_deg: ``√(mean(Δroll² + Δpitch²) / 2)`` (estimate references only).
     """
 
     inclination_rmse_deg: float
@@ -142,7 +144,7 @@ def evaluate_trial(estimate: np.ndarray, recording: Recording) -> TrialMetrics:
         scored_samples=int(scored.sum()),
         coverage=float(scored.sum() / max(int(mask.sum()), 1)),
     )
-    if recording.kind == "px4":
+    if recording.reference_is_estimate:
         d_roll, d_pitch = roll_pitch_difference(estimate, recording.reference)
         both = np.concatenate([d_roll[mask], d_pitch[mask]])
         result.roll_rms_deg = float(np.degrees(rms(d_roll, mask)))

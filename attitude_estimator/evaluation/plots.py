@@ -5,8 +5,9 @@
   stay distinguishable), one line per estimator with its RMSE in the legend, motion phases
   (the scored ``movement`` samples) shaded.
 * :func:`plot_summary`: RMSE per trial and the mean over trials, one bar per estimator.
-* :func:`plot_roll_pitch`: roll and pitch over time of one estimate and the reference
-  (``capture --summarise --plot``).
+* :func:`plot_capture`: one estimate against its bag (``capture --summarise --plot``, the
+  demo): the inclination error over time with the motion phases shaded, then roll and pitch
+  of the estimate and the reference.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.data.recording import Recording
+from attitude_estimator.evaluation import metrics
 
 ERROR_FLOOR_DEG = 1e-2  # errors below this are drawn at this value on the log axis
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
@@ -65,6 +67,22 @@ def moving_rms(values: np.ndarray, window: int) -> np.ndarray:
     return np.where(n >= max(window // 2, 1), out, np.nan)
 
 
+def shade_motion(ax: object, times: np.ndarray, movement: np.ndarray | None) -> None:
+    """Shade the motion phases (runs of ``movement``) of a time axis (s) in light grey."""
+    if movement is None:
+        return
+    for k, (start, stop) in enumerate(motion_phases(movement)):
+        ax.axvspan(times[start], times[stop - 1], color="0.88", zorder=0,
+                   label="motion phase (scored)" if k == 0 else None)
+
+
+def _window(times: np.ndarray, smoothing_s: float) -> int:
+    """Samples in ``smoothing_s`` seconds at the median step of ``times`` (s); at least 1."""
+    steps = np.diff(times)
+    period = float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
+    return max(round(smoothing_s / period), 1) if smoothing_s > 0 else 1
+
+
 def plot_trial_errors(
     path: str | Path,
     title: str,
@@ -90,15 +108,8 @@ def plot_trial_errors(
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(12, 4.5), layout="constrained")
-    if movement is not None:
-        for k, (start, stop) in enumerate(motion_phases(movement)):
-            ax.axvspan(
-                times[start], times[stop - 1], color="0.88", zorder=0,
-                label="motion phase (scored)" if k == 0 else None,
-            )
-    steps = np.diff(times)
-    period = float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
-    window = round(smoothing_s / period) if smoothing_s > 0 else 1
+    shade_motion(ax, times, movement)
+    window = _window(times, smoothing_s)
     for k, (label, error) in enumerate(errors_deg.items()):
         ax.plot(
             times, np.maximum(moving_rms(error, window), ERROR_FLOOR_DEG),
@@ -168,28 +179,56 @@ def plot_summary(path: str | Path, table: dict[str, dict[str, float]]) -> Path:
     return path
 
 
-def plot_roll_pitch(path: str | Path, recording: Recording, estimate: np.ndarray,
-                    label: str = "attitude_estimator") -> Path:
-    """Write roll and pitch (ZYX Euler, degrees) over time (s since the first sample) of
-    ``estimate`` (N, 4) (w, x, y, z, NaN rows skipped) and of ``recording.reference``."""
+def plot_capture(path: str | Path, recording: Recording, estimate: np.ndarray,
+                 label: str = "attitude_estimator", reference_label: str = "reference",
+                 smoothing_s: float = 0.5) -> Path:
+    """Write one estimate against its recording's reference: the inclination error over time
+    (degrees, per sample and as a ``smoothing_s`` moving RMS, motion phases shaded), then
+    roll and pitch (ZYX Euler, degrees) of the estimate and the reference.
+
+    Args:
+        path: PNG file to write (its folder must exist).
+        recording: the IMU samples with their reference (``None``: roll and pitch only).
+        estimate: (N, 4) quaternions (w, x, y, z), NaN rows skipped.
+        label: legend of the estimate.
+        reference_label: what the reference is (legend and axis).
+        smoothing_s: window of the moving RMS, s.
+    """
     plt = _pyplot()
     t = recording.stamps - recording.stamps[0]
-    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 5))
-    for ax, k, name in zip(axes, (0, 1), ("roll", "pitch"), strict=True):
-        ok = np.all(np.isfinite(estimate), axis=1)
+    has_reference = recording.reference is not None
+    fig, axes = plt.subplots(3 if has_reference else 2, 1, sharex=True, figsize=(11, 7.5),
+                             layout="constrained",
+                             height_ratios=[1.3, 1, 1] if has_reference else [1, 1])
+    if has_reference:
+        ax = axes[0]
+        error = np.degrees(metrics.inclination_error(estimate, recording.reference))
+        mask = metrics.score_mask(recording)
+        shade_motion(ax, t, recording.movement)
+        ax.plot(t, error, color="tab:blue", alpha=0.3, linewidth=0.6, label="per sample")
+        ax.plot(t, moving_rms(error, _window(t, smoothing_s)), color="tab:blue",
+                linewidth=1.4, label=f"{smoothing_s:g} s moving RMS; RMSE over "
+                f"{'motion phases' if recording.movement is not None else 'all samples'} "
+                f"{metrics.rms(error, mask):.2f}°")
+        ax.set_ylabel(f"inclination error\nvs {reference_label} (°)")
+        ax.set_ylim(bottom=0.0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    ok = np.all(np.isfinite(estimate), axis=1)
+    for ax, k, name in zip(axes[-2:], (0, 1), ("roll", "pitch"), strict=True):
+        shade_motion(ax, t, recording.movement)
         ax.plot(t[ok], np.degrees(quat.to_euler(estimate[ok])[k]), label=label)
-        if recording.reference is not None:
+        if has_reference:
             ref_ok = np.all(np.isfinite(recording.reference), axis=1)
             ax.plot(t[ref_ok], np.degrees(quat.to_euler(recording.reference[ref_ok])[k]),
-                    "--", label=f"reference ({recording.kind})")
-        ax.set_ylabel(f"{name} [deg]")
-        ax.grid(True)
-    axes[0].legend(loc="upper right")
-    axes[1].set_xlabel("time [s]")
-    axes[0].set_title(f"{recording.name}: live /attitude")
-    fig.tight_layout()
+                    "--", label=reference_label)
+        ax.set_ylabel(f"{name} (°)")
+        ax.grid(True, alpha=0.3)
+    axes[-2].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlim(t[0], t[-1])
+    axes[0].set_title(f"{recording.name}: {label}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

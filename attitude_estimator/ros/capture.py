@@ -19,8 +19,12 @@ Subscriptions are reliable if every publisher of the topic is, else best effort 
 Summarise (ROS-free, :func:`attitude_estimator.evaluation.bag_summary.summarise`)::
 
     python -m attitude_estimator.ros.capture OUTPUT.csv --summarise BAG [--plot PNG]
+        [--imu-topic T] [--reference-topic T] [--mag-topic T]
 
-prints roll / pitch / yaw over time and the accuracy against the bag's reference.
+prints roll / pitch / yaw over time and the accuracy against the bag's reference (topics as
+for ``evaluate``); ``--plot`` draws the error over time with the motion phases shaded and
+roll / pitch (its folder must exist). Estimates that match no IMU stamp of the bag are an
+error. A progress bar shows the bag being read (on a terminal).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from attitude_estimator.data.estimates_csv import EstimatesWriter
+from attitude_estimator.data.loaders import add_topic_arguments, topic_options
 from attitude_estimator.data.recording import LoadError
 from attitude_estimator.data.ros_convention import quaternion_from_ros
 
@@ -188,6 +193,11 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m attitude_estimator.ros.capture",
         description="Capture /attitude (and imu/data) into an estimates CSV t,qw,qx,qy,qz "
                     "(or a bag), or summarise one against a bag.",
+        epilog="examples:\n"
+               "  python -m attitude_estimator.ros.capture out/attitude.csv --count 17143\n"
+               "  python -m attitude_estimator.ros.capture out/attitude.csv --summarise "
+               "bags/broad_09_breaks_clip --plot out/attitude.png",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("output", help="CSV file (or bag folder if not ending in .csv)")
     parser.add_argument("--topics", nargs="+", default=["attitude"], help="default: attitude")
@@ -198,13 +208,22 @@ def main(argv: list[str] | None = None) -> int:
                         help="fail if no message within W s (default 60)")
     parser.add_argument("--summarise", metavar="BAG",
                         help="do not capture: summarise OUTPUT.csv against BAG")
-    parser.add_argument("--plot", metavar="PNG", help="with --summarise: roll/pitch figure")
+    parser.add_argument("--plot", metavar="PNG",
+                        help="with --summarise: error over time and roll/pitch figure")
+    add_topic_arguments(parser)
     args = parser.parse_args(argv)
+    if not args.summarise and (args.plot or args.imu_topic or args.reference_topic
+                               or args.mag_topic):
+        parser.error("--plot and the topic options go with --summarise BAG")
     try:
         if args.summarise:
+            from attitude_estimator.data.progress import counting, progress_bar
             from attitude_estimator.evaluation.bag_summary import summarise
 
-            print(summarise(args.output, args.summarise, plot=args.plot))
+            with progress_bar(f"reading {args.summarise}") as bar:
+                text = summarise(args.output, args.summarise, plot=args.plot,
+                                 options=topic_options(args, counting(bar)))
+            print(text)
             return 0
         if Path(args.output).suffix != ".csv" and Path(args.output).exists():
             raise CaptureError(f"{args.output}: exists already, not overwriting")

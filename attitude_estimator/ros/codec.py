@@ -1,4 +1,5 @@
-"""Raw CDR encode/decode of ``sensor_msgs/Imu`` and ``geometry_msgs/QuaternionStamped``.
+"""Raw CDR encode/decode of ``sensor_msgs/Imu``, ``geometry_msgs/QuaternionStamped`` and
+(decode only) ``sensor_msgs/MagneticField``.
 
 ROS-free (plain :mod:`struct`), so the node can take and publish serialised bytes and skip
 rclpy's Python message conversion, which costs more than the whole filter update.
@@ -82,21 +83,30 @@ class Imu(NamedTuple):
     linear_acceleration_covariance: tuple[float, ...]
 
 
+MAX_FRAME_ID = 4096
+"""Bytes (incl. NUL) above which a frame_id length field is taken as corrupt rather than as
+the start of a truncated message."""
+
+
 def _endianness(buf: bytes) -> str:
-    if len(buf) < 16 or buf[0] != 0:
-        raise CodecError("not a CDR buffer (short or unknown encapsulation)")
-    if buf[1] == 1:
-        return "<"
-    if buf[1] == 0:
-        return ">"
-    raise CodecError(f"unsupported CDR encapsulation {buf[:2].hex()}")
+    if len(buf) >= 2 and buf[0] == 0 and buf[1] > 1:
+        raise CodecError(f"unsupported CDR encapsulation {buf[:2].hex()}")
+    if len(buf) >= 1 and buf[0] != 0:
+        raise CodecError(f"not a CDR buffer (unknown encapsulation {buf[:2].hex()})")
+    if len(buf) < 16:
+        raise CodecError(f"truncated: {len(buf)} bytes, shorter than the 16 bytes of "
+                         "encapsulation, stamp and frame_id length")
+    return "<" if buf[1] == 1 else ">"
 
 
 def _header(buf: bytes, order: str) -> tuple[int, int, str, int]:
     """Decode ``std_msgs/Header``: (sec, nanosec, frame_id, offset of the 8-aligned data)."""
     sec, nanosec, length = _STAMP[order].unpack_from(buf, 4)
-    if length < 1 or 16 + length > len(buf):
+    if length < 1 or length > MAX_FRAME_ID:
         raise CodecError(f"bad frame_id length {length}")
+    if 16 + length > len(buf):
+        raise CodecError(f"truncated: {len(buf)} bytes, its frame_id alone ends at byte "
+                         f"{16 + length}")
     end = 16 + length  # one past the NUL
     frame_id = buf[16 : end - 1].decode("utf-8", "replace")
     data = end + (-(end - _HEADER_OFFSET) % 8)
@@ -108,7 +118,8 @@ def decode_imu_sample(buf: bytes) -> ImuSample:
     order = _endianness(buf)
     sec, nanosec, frame_id, data = _header(buf, order)
     if data + 8 * IMU_DOUBLES > len(buf):
-        raise CodecError(f"Imu buffer too short: {len(buf)} bytes")
+        raise CodecError(f"truncated: {len(buf)} bytes, an Imu with this frame_id has "
+                         f"{data + 8 * IMU_DOUBLES}")
     gx, gy, gz, gyro_cov0, ax, ay, az = _IMU_USED[order].unpack_from(
         buf, data + 8 * ANGULAR_VELOCITY
     )
@@ -157,6 +168,29 @@ def decode_imu_fast(buf: bytes) -> tuple:
         raise CodecError(str(error)) from None
 
 
+_VECTOR = {"<": struct.Struct("<3d"), ">": struct.Struct(">3d")}
+MAGNETIC_FIELD_DOUBLES = 12
+"""``sensor_msgs/MagneticField`` after its header: magnetic_field (x, y, z), covariance[9]."""
+
+
+def decode_magnetic_field(buf: bytes) -> tuple[int, int, str, float, float, float]:
+    """``(sec, nanosec, frame_id, x, y, z)`` of a serialised ``sensor_msgs/MagneticField``
+    (field in T, either byte order)."""
+    order = _endianness(buf)
+    sec, nanosec, frame_id, data = _header(buf, order)
+    if data + 8 * MAGNETIC_FIELD_DOUBLES > len(buf):
+        raise CodecError(f"truncated: {len(buf)} bytes, a MagneticField with this frame_id "
+                         f"has {data + 8 * MAGNETIC_FIELD_DOUBLES}")
+    x, y, z = _VECTOR[order].unpack_from(buf, data)
+    return sec, nanosec, frame_id, x, y, z
+
+
+def stamp_of(buf: bytes) -> tuple[int, int]:
+    """The header's ``(sec, nanosec)`` of a little-endian message."""
+    sec, nanosec = struct.unpack_from("<iI", buf, 4)
+    return sec, nanosec
+
+
 def frame_id_of(buf: bytes) -> str:
     """The header's frame_id (either byte order)."""
     return _header(buf, _endianness(buf))[2]
@@ -175,12 +209,26 @@ def quaternion_stamped_from_header(
     return ENCAPSULATION_LE + buf[4:header_end] + _QUATERNION_AFTER_PAD[pad].pack(x, y, z, w)
 
 
+def data_offset(header_end: int) -> int:
+    """Offset of the first float64 after a header ending at ``header_end`` (as returned by
+    :func:`decode_imu_fast`): the next multiple of 8 counted from the encapsulation."""
+    return header_end + (-(header_end - _HEADER_OFFSET) % 8)
+
+
+def encode_header(sec: int, nanosec: int, frame_id: str) -> bytes:
+    """Encapsulation + ``std_msgs/Header`` (little endian), padded to the next float64."""
+    raw, pad = _string_field(frame_id)
+    return struct.pack(f"<4siII{len(raw) + 1}s{pad}x", ENCAPSULATION_LE, sec, nanosec,
+                       len(raw) + 1, raw)
+
+
 def decode_imu(buf: bytes) -> Imu:
     """Decode every field of a serialised ``sensor_msgs/Imu``."""
     order = _endianness(buf)
     sec, nanosec, frame_id, data = _header(buf, order)
     if data + 8 * IMU_DOUBLES > len(buf):
-        raise CodecError(f"Imu buffer too short: {len(buf)} bytes")
+        raise CodecError(f"truncated: {len(buf)} bytes, an Imu with this frame_id has "
+                         f"{data + 8 * IMU_DOUBLES}")
     v = _IMU_BLOCK[order].unpack_from(buf, data)
     return Imu(sec, nanosec, frame_id, v[ORIENTATION:ORIENTATION_COVARIANCE],
                v[ORIENTATION_COVARIANCE:ANGULAR_VELOCITY],
@@ -215,9 +263,7 @@ def encode_quaternion_stamped(
 
 def encode_imu(msg: Imu) -> bytes:
     """Serialise a ``sensor_msgs/Imu`` (little-endian CDR) from an :class:`Imu` tuple."""
-    raw, pad = _string_field(msg.frame_id)
-    head = struct.pack(f"<4siII{len(raw) + 1}s{pad}x", ENCAPSULATION_LE, msg.sec, msg.nanosec,
-                       len(raw) + 1, raw)
+    head = encode_header(msg.sec, msg.nanosec, msg.frame_id)
     body = (
         *msg.orientation, *msg.orientation_covariance, *msg.angular_velocity,
         *msg.angular_velocity_covariance, *msg.linear_acceleration,
@@ -240,3 +286,20 @@ def with_orientation(
         raise CodecError("with_orientation needs a little-endian buffer")
     end = data_offset + 8 * ANGULAR_VELOCITY  # orientation and its covariance: 13 doubles
     return buf[:data_offset] + _ORIENTATION_BLOCK.pack(*xyzw, *covariance) + buf[end:]
+
+
+def with_orientation_and_header(
+    buf: bytes,
+    data_offset: int,
+    header: bytes,
+    xyzw: tuple[float, float, float, float],
+    covariance: tuple[float, ...],
+) -> bytes:
+    """Like :func:`with_orientation`, with the header bytes replaced by ``header`` (from
+    :func:`encode_header`, e.g. another frame_id); rates and accelerations copied byte for
+    byte."""
+    if buf[1] != 1:
+        raise CodecError("with_orientation_and_header needs a little-endian buffer")
+    start = data_offset + 8 * ANGULAR_VELOCITY
+    return (header + _ORIENTATION_BLOCK.pack(*xyzw, *covariance)
+            + buf[start:data_offset + 8 * IMU_DOUBLES])

@@ -7,9 +7,11 @@ What it waits on and how each entity is served:
   (``use_sim_time`` set at runtime adds ``/clock``);
 
   * the raw subscriptions the node registered in
-    :attr:`~.node.AttitudeEstimatorNode.raw_handlers` (``imu/data_raw``): after each wake-up
-    every queued message is taken as bytes and handed to its handler, the same function the
-    subscription callback is, so outputs are identical to the plain executor path;
+    :attr:`~.node.AttitudeEstimatorNode.raw_handlers` (``imu/data_raw``, ``imu/mag``): after
+    each wake-up every queued message is taken as bytes and handed to its handler, the same
+    function the subscription callback is, so outputs are identical to the plain executor
+    path for the IMU alone; when several inputs have messages queued they are handed over in
+    header stamp order (IMU first on equal stamps, as the offline tools feed them);
   * any other subscription (the TimeSource's ``/clock`` with ``use_sim_time``): taken
     directly too, and its callback called as the executor would (with the message, or with
     message and info); it must be a plain function (a coroutine raises ``TypeError``);
@@ -28,7 +30,9 @@ much added latency).
 
 from __future__ import annotations
 
+import contextlib
 import inspect
+import struct
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -46,6 +50,17 @@ from rclpy.subscription import Subscription
 
 if TYPE_CHECKING:
     from attitude_estimator.ros.node import AttitudeEstimatorNode
+
+_STAMP = struct.Struct("<iI")
+
+
+def _stamp_key(buf: bytes) -> tuple[int, int]:
+    """``(sec, nanosec)`` of a little-endian message starting with a header (ordering only)."""
+    try:
+        return _STAMP.unpack_from(buf, 4)
+    except struct.error:
+        return (0, 0)
+
 
 MAX_EXECUTOR_CALLBACKS = 16
 """Executor callbacks run per poll at most: a steady IMU stream must not starve."""
@@ -81,7 +96,7 @@ class FastLoop:
         self._signal_guard = None
         if get_current_signal_handlers_options() != SignalHandlerOptions.NO:
             self._signal_guard = SignalHandlerGuardCondition(self._context)
-        self._stop_guard = GuardCondition(None, None, self._context)
+        self._stop_guard: GuardCondition | None = GuardCondition(None, None, self._context)
         self._stop_requested = False
         self._guard_handles = [g.handle for g in (self._signal_guard, self._stop_guard)
                                if g is not None]
@@ -143,6 +158,35 @@ class FastLoop:
                     or ws.get_ready_entities("guard_condition")
                     or any(w.is_ready(ws) for w in self._waitables))
 
+    def _take_raw(self) -> int:
+        """Take every queued message of the raw subscriptions and hand it to its handler;
+        returns how many. The first one (the IMU) is served in arrival order, unless another
+        input (the magnetometer) has messages queued too: then all are merged in header stamp
+        order, IMU first on equal stamps, as the offline tools feed them (taken one
+        subscription after the other after a stall, the IMU would run ahead of the
+        magnetometer samples, which the estimator would then drop as stale)."""
+        if not self._raw:
+            return 0
+        (handle, msg_type, handler), *others = self._raw
+        queued = []
+        for rank, (other, other_type, other_handler) in enumerate(others, start=1):
+            take = other.take_message
+            while (message := take(other_type, True)) is not None:
+                queued.append((rank, other_handler, message[0]))
+        take = handle.take_message
+        if not queued:
+            taken = 0
+            while (message := take(msg_type, True)) is not None:
+                handler(message[0])
+                taken += 1
+            return taken
+        while (message := take(msg_type, True)) is not None:
+            queued.append((0, handler, message[0]))
+        queued.sort(key=lambda q: (_stamp_key(q[2]), q[0]))
+        for _, queued_handler, buf in queued:
+            queued_handler(buf)
+        return len(queued)
+
     def _take_direct(self) -> bool:
         """Take every queued message of the non-raw subscriptions and call their callbacks
         as the executor does; True if any message was taken."""
@@ -185,11 +229,7 @@ class FastLoop:
             for handle in self._guard_handles:
                 ws.add_guard_condition(handle)
             ws.wait(int(timeout_sec * 1e9))
-            for handle, msg_type, handler in self._raw:
-                take = handle.take_message
-                while (message := take(msg_type, True)) is not None:
-                    handler(message[0])
-                    taken += 1
+            taken = self._take_raw()
             took_other = bool(self._direct) and self._take_direct()
         finally:
             for handle in handles[:entered]:
@@ -208,18 +248,31 @@ class FastLoop:
         return taken
 
     def _poll_executor(self) -> None:
-        """Run the executor while its entities have work (bounded), then refresh them."""
+        """Run the executor while its entities have work (bounded). Entities are re-collected
+        after every callback: one may have created or destroyed some (``use_sim_time`` set to
+        false destroys the ``/clock`` subscription and its QoS event handlers)."""
         self.executor_polls += 1
         for _ in range(MAX_EXECUTOR_CALLBACKS):
-            if not self._executor_work_ready():
+            try:
+                ready = self._executor_work_ready()
+            except InvalidHandle:  # destroyed since the last refresh: let the executor see
+                ready = True
+            if not ready:
                 break
             self._executor.spin_once(timeout_sec=0)
+            self._refresh_entities()
         self._refresh_entities()
 
     def request_stop(self) -> None:
-        """Make :meth:`spin` return (safe from a signal handler or another thread)."""
+        """Make :meth:`spin` return (safe from a signal handler or another thread, any number
+        of times, also after :meth:`destroy`)."""
+        if self._stop_requested:
+            return
         self._stop_requested = True
-        self._stop_guard.trigger()
+        guard = self._stop_guard
+        if guard is not None:
+            with contextlib.suppress(InvalidHandle):  # destroyed meanwhile: nothing to wake
+                guard.trigger()
 
     def spin(self) -> None:
         """Run until :meth:`request_stop` or the context shuts down."""
@@ -231,13 +284,17 @@ class FastLoop:
                 time.sleep(max(woke + interval - time.monotonic(), 0.0))  # batch the next ones
 
     def destroy(self) -> None:
-        """Release the wait sets and the guard conditions (before the node / context)."""
+        """Release the wait sets and the guard conditions (before the node / context);
+        :meth:`request_stop` is a no-op from here on."""
+        self._stop_requested = True
+        guard, self._stop_guard = self._stop_guard, None
         self._wait_set = self._poll_set = None
         self._raw, self._direct = [], []
         self._subscription_handles = []
         self._timers, self._services, self._clients, self._guards = [], [], [], []
         self._waitables = []
         self._guard_handles = []
-        self._stop_guard.destroy()
+        if guard is not None:
+            guard.destroy()
         if self._signal_guard is not None:
             self._signal_guard.destroy()

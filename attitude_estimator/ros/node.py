@@ -1,87 +1,78 @@
 """The ROS 2 node: ``sensor_msgs/Imu`` in, attitude out. A thin wrapper of the core.
 
-Topics (relative, remappable):
+Topics (relative, remappable; the README's *Topics* table has the QoS):
 
-* in ``imu/data_raw`` (``sensor_msgs/Imu``): sensor-data QoS (best effort, keep last
-  ``qos_depth``), taken as raw CDR bytes and decoded by :mod:`.codec`;
-* out ``attitude`` (``geometry_msgs/QuaternionStamped``, reliable): the filter's orientation
-  sensor → world, ``header.stamp`` = the input's stamp, ``frame_id`` = the input's unless the
-  ``frame_id`` parameter is set;
-* out ``imu/data`` (``sensor_msgs/Imu``, only with ``publish_imu``): the input message with
-  ``orientation`` and ``orientation_covariance`` (world-frame error covariance, rad²) filled in;
-* out ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``, every ``diagnostics_period``):
-  see :mod:`.diagnostics`.
+* in ``imu/data_raw`` (``sensor_msgs/Imu``), taken as raw CDR bytes, decoded by :mod:`.codec`;
+* out ``attitude`` (``geometry_msgs/QuaternionStamped``): the orientation sensor → world,
+  stamped with the input's stamp, ``frame_id`` the input's unless ``frame_id`` is set;
+* out ``imu/data`` (``publish_imu``, on by default): :mod:`.imu_output`; ``/diagnostics``:
+  :mod:`.diagnostics`; TF with ``publish_tf`` where tf2_ros exists: :mod:`.tf`.
 
-Time: ``dt`` comes from header stamps only (:func:`.ros_convention.stamp_to_seconds`); the
-core handles stale, backward, zero and gapped stamps (:class:`~.outcome.Outcome`). Bad input
-(non-finite values, zero or > ``max_accel`` acceleration, > ``max_rate`` rates,
-``angular_velocity_covariance[0] == -1`` i.e. no gyro, undecodable bytes) is dropped, counted
-and warned about (at most once per reason every 5 s). Nothing but a finite unit quaternion is
-ever published.
+Per message: decode; use only the locked IMU source (:mod:`.source_lock`); reject a message
+without gyro (``angular_velocity_covariance[0] == -1``) or whose stamp is no valid ROS time
+(negative, or ``nanosec`` ≥ 10⁹: ``invalid_stamp``); the core judges the rest
+(:class:`~.outcome.Outcome`). Rejections are counted and warned about at most once per reason
+every 5 s (held stamps, which the next sample decides, are not). Only a finite unit quaternion
+with a valid stamp is ever published.
 
-Two ways to run it, with identical outputs (tested): add the node to any rclpy executor (the
-subscription callback processes one message per call), or run it with
-:class:`~.fast_loop.FastLoop` as :func:`main` does: it waits on every subscription of the
-node, takes the raw ones listed in :attr:`AttitudeEstimatorNode.raw_handlers` directly
-(every queued message per wake-up) and every ``executor_period`` polls the timers, parameter
-services and QoS events, running the executor only when one of them is ready.
-
-The diagnostics timer runs on the steady clock, so ``/diagnostics`` keep coming with
-``use_sim_time`` whether or not ``/clock`` is published; their header stamp is the node
-clock's now (simulated time then).
+Run it in any rclpy executor (the subscription callback handles one message per call) or as
+``attitude_estimator`` (:mod:`.run`, with :class:`~.fast_loop.FastLoop`): identical outputs
+(tested). The diagnostics timer runs on the steady clock, so ``/diagnostics`` keep coming with
+``use_sim_time``, with or without ``/clock``.
 """
 
 from __future__ import annotations
 
-import gc
 import math
-import signal
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import Imu, MagneticField
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.estimator import AttitudeEstimator
-from attitude_estimator.core.outcome import REJECTION_REASONS, Outcome
+from attitude_estimator.core.outcome import Outcome
 from attitude_estimator.core.parameters import EstimatorParameters
 from attitude_estimator.data.ros_convention import quaternion_to_ros, stamp_to_seconds
-from attitude_estimator.ros.codec import (
-    CodecError,
-    decode_imu,
-    decode_imu_fast,
-    decode_imu_sample,
-    encode_imu,
-    encode_quaternion_stamped,
-    frame_id_of,
-    quaternion_stamped_from_header,
-    with_orientation,
-)
+from attitude_estimator.ros import codec
+from attitude_estimator.ros.codec import CodecError, decode_imu_fast, decode_imu_sample
 from attitude_estimator.ros.diagnostics import (
+    REASONS,
+    WINDOW_KEYS,
     DiagnosticsSnapshot,
+    EventWindow,
     diagnostics_array,
     std_dev_deg,
 )
-from attitude_estimator.ros.fast_loop import FastLoop
+from attitude_estimator.ros.imu_output import ImuOutput
+from attitude_estimator.ros.mag_input import MagInput
 from attitude_estimator.ros.node_parameters import (
+    declare_parameters,
     estimator_field_names,
-    parameter_declarations,
+    unused_parameters,
     validate_node_value,
 )
+from attitude_estimator.ros.source_lock import (
+    OTHER_SOURCE,
+    REJECT,
+    SWITCH,
+    SourceLock,
+    frame_key,
+    frame_name,
+)
+from attitude_estimator.ros.tf import make_tf_publisher
+from attitude_estimator.ros.throttle import ThrottledLog
 
 NODE_NAME = "attitude_estimator"
 WARN_INTERVAL = 5.0
@@ -89,8 +80,11 @@ WARN_INTERVAL = 5.0
 UNIT_TOLERANCE = 1e-6
 """|‖q‖² − 1| above this (or any non-finite component) → the estimate is not published."""
 
+_USED, _HELD = Outcome.USED, Outcome.HELD
 _NO_GYRO, _MALFORMED = Outcome.NO_GYRO.value, Outcome.MALFORMED.value
-_NODE_COUNTS = ("received", "published", "invalid_output", _NO_GYRO, _MALFORMED)
+_INVALID_STAMP = Outcome.INVALID_STAMP.value
+_NODE_COUNTS = ("received", "published", "invalid_output", _NO_GYRO, _MALFORMED,
+                _INVALID_STAMP, OTHER_SOURCE)
 """Counters of the node itself (the estimator counts the core's outcomes)."""
 
 
@@ -98,11 +92,14 @@ class AttitudeEstimatorNode(Node):
     """rclpy node around :class:`~.estimator.AttitudeEstimator` (module docstring has topics).
 
     ``kwargs`` go to :class:`rclpy.node.Node` (e.g. ``parameter_overrides``, ``namespace``).
-    Raises ``ValueError`` if the initial parameters are invalid.
+    Raises ``ValueError`` with a one-line reason if a start-up parameter is invalid.
     """
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **kwargs)
+        try:
+            super().__init__(NODE_NAME, **kwargs)
+        except ParameterException as error:  # rclpy's own parameters (use_sim_time, ...)
+            raise ValueError(f"parameter {error}") from None
         try:
             self._setup()
         except Exception:
@@ -110,9 +107,8 @@ class AttitudeEstimatorNode(Node):
             raise
 
     def _setup(self) -> None:
-        # parameters, and the estimator built from them
-        for name, default, descriptor in parameter_declarations():
-            self.declare_parameter(name, default, descriptor)
+        overrides = self._parameter_overrides  # start-up values: params files and -p
+        declare_parameters(self, overrides)  # a wrong start-up value: ValueError, one line
         self._estimator_fields = frozenset(estimator_field_names())
         self.estimator = AttitudeEstimator(
             EstimatorParameters(**{n: self._value(n) for n in self._estimator_fields}))
@@ -120,14 +116,17 @@ class AttitudeEstimatorNode(Node):
         self._decimation: int = self._value("publish_decimation")
         self._since_publish = self._decimation - 1  # publish the very first estimate
         self._stale_timeout: float = self._value("stale_input_timeout")  # s
+        self._set_yaw_offset(self._value("yaw_offset"))
+        self._threshold: int = self._value("degradation_threshold")
+        self._window = EventWindow(self._value("degradation_window"))
+        self._lock = SourceLock(self._value("expected_frame_id"), self._value("source_timeout"))
 
         # per-message state
         self._node_counts = dict.fromkeys(_NODE_COUNTS, 0)
-        self._last_stamp: float | None = None  # s, header stamp of the last accepted sample
         self._last_arrival: float | None = None  # s, time.monotonic() of the last message
-        self._last_buf = b""  # last decodable input (frame_id for diagnostics)
-        self._warned_at: dict[str, float] = {}  # s, time.monotonic() of the last warning
-        self._suppressed: dict[str, int] = {}
+        self._last_key = b""  # frame of the last decodable message (diagnostics)
+        self._last_rejection = ""
+        self._log = ThrottledLog(self.get_logger(), WARN_INTERVAL)
 
         # input (raw: decoded by the codec, no rclpy message objects) and outputs
         qos = QoSProfile(
@@ -140,30 +139,36 @@ class AttitudeEstimatorNode(Node):
         self._raw_handlers: dict[Subscription, Callable[[bytes], None]] = {}
         self.subscription = self._create_raw_subscription(
             Imu, "imu/data_raw", self.process_imu_bytes, qos)
+        self.mag_input = MagInput(self.estimator, self._log.warn)
+        self.mag_subscription = self._create_raw_subscription(
+            MagneticField, "imu/mag", self.mag_input.process, qos)
         self._output_qos = QoSProfile(depth=self._value("attitude_qos_depth"),
                                       reliability=ReliabilityPolicy.RELIABLE)
         self.attitude_publisher = self.create_publisher(
             QuaternionStamped, "attitude", self._output_qos)
-        self.imu_publisher = None
-        if self._value("publish_imu"):
-            self.imu_publisher = self.create_publisher(Imu, "imu/data", self._output_qos)
+        self.imu_output: ImuOutput | None = None
+        self._set_publish_imu(self._value("publish_imu"))
+        self._tf = make_tf_publisher(self, self._value("publish_tf"), self._value("fixed_frame"),
+                                     "fixed_frame" in overrides, self.get_logger().warn)
 
         # diagnostics on the steady clock: with use_sim_time the ROS clock stands still
         # until /clock arrives
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_received = 0
-        self._diag_rejected = 0
+        self._diag_received = self._diag_rejected = 0
         self._diag_time = time.monotonic()  # s
         self.create_timer(self._value("diagnostics_period"), self.publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        for line in unused_parameters(overrides, self._parameters):
+            self.get_logger().warn(line)
         p = self.estimator.params
         self.get_logger().info(
             f"estimating attitude from {self.subscription.topic_name} "
             f"({self._value('qos_reliability')}, depth {qos.depth}) to "
-            f"{self.attitude_publisher.topic_name}, EKF {'on' if p.use_ekf else 'off'}, "
-            f"world {p.world_frame.upper()}")
+            f"{self.attitude_publisher.topic_name}"
+            f"{' and ' + self.imu_output.publisher.topic_name if self.imu_output else ''}, "
+            f"EKF {'on' if p.use_ekf else 'off'}, world {p.world_frame.upper()}")
 
     def _create_raw_subscription(self, msg_type: type, topic: str,
                                  handler: Callable[[bytes], None],
@@ -184,9 +189,10 @@ class AttitudeEstimatorNode(Node):
         """Handle one serialised ``sensor_msgs/Imu``: decode, filter, publish (the hot path)."""
         counts = self._node_counts
         counts["received"] += 1
-        self._last_arrival = time.monotonic()
+        now = self._last_arrival = time.monotonic()
         try:
             sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az, header_end = decode_imu_fast(buf)
+            key = buf[16:header_end]
         except CodecError:  # big endian or malformed: the general decoder decides
             try:
                 s = decode_imu_sample(buf)
@@ -195,57 +201,85 @@ class AttitudeEstimatorNode(Node):
                 return
             sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az = s[:2] + s[3:10]
             header_end = 0  # header bytes not reusable
-        self._last_buf = buf
+            key = frame_key(s.frame_id)
+        lock = self._lock
+        new_source = key != lock.key
+        if new_source:
+            self._last_key = key
+            verdict = lock.other(key, now)
+            if verdict == REJECT:
+                self._reject(OTHER_SOURCE, f"Imu of frame_id '{frame_name(key)}' dropped: "
+                             f"using only '{lock.frame_id}' (another IMU on "
+                             f"{self.subscription.topic_name}?)")
+                return
+            if verdict == SWITCH:
+                self._switch_source(key)
+        else:
+            lock.last_seen = now
         if gyro_cov0 == -1.0:
             self._reject(_NO_GYRO, "Imu without angular velocity (covariance[0] == -1) "
                          "dropped: this estimator needs a gyro")
             return
+        if nanosec >= 1_000_000_000 or sec < 0:
+            self._reject(_INVALID_STAMP, f"Imu with stamp sec={sec} nanosec={nanosec} dropped: "
+                         "not a valid ROS time (negative, or nanosec ≥ 10⁹)")
+            return
         stamp = stamp_to_seconds(sec, nanosec)
         est = self.estimator
         outcome = est.update(stamp, gx, gy, gz, ax, ay, az)
-        if not outcome.accepted:
-            self._reject(outcome.value, f"Imu sample rejected ({outcome.value}) at stamp "
-                         f"{stamp:.6f} s")
-            return
-        if outcome is not Outcome.USED:
-            self._log_reinitialisation(outcome, stamp)
-        self._last_stamp = stamp
+        if outcome is not _USED:
+            if not outcome.accepted:
+                if outcome is not _HELD:  # held: the next sample decides, nothing to warn of
+                    self._reject(outcome.value, f"Imu sample rejected ({outcome.value}) at "
+                                 f"stamp {stamp:.6f} s", counted=True)
+                return
+            self._log_outcome(outcome, stamp)
+        if new_source:
+            lock.take(key, now)
         self._since_publish += 1
         if self._since_publish < self._decimation:
             return
         self._since_publish = 0
         x, y, z, w = quaternion_to_ros(est.quaternion)
+        c, s_ = self._yaw
+        if s_:  # yaw_offset: R_z ⊗ q
+            x, y, z, w = c * x - s_ * y, c * y + s_ * x, c * z + s_ * w, c * w - s_ * z
         if not abs(w * w + x * x + y * y + z * z - 1.0) <= UNIT_TOLERANCE:  # NaN fails too
             counts["invalid_output"] += 1
-            self._warn("invalid_output", f"estimate (x, y, z, w) = {(x, y, z, w)} is not a "
-                       "finite unit quaternion: not published")
+            self._log.warn("invalid_output", f"estimate (x, y, z, w) = {(x, y, z, w)} is "
+                           "not a finite unit quaternion: not published")
             return
         override = self._frame_override
         if header_end and not override:  # copy the input's header bytes
-            out = quaternion_stamped_from_header(buf, header_end, x, y, z, w)
+            out = codec.quaternion_stamped_from_header(buf, header_end, x, y, z, w)
         else:
-            frame_id = override or frame_id_of(buf)
-            out = encode_quaternion_stamped(sec, nanosec, frame_id, x, y, z, w)
+            out = codec.encode_quaternion_stamped(sec, nanosec, override or frame_name(key),
+                                                  x, y, z, w)
         self.attitude_publisher.publish(out)
         counts["published"] += 1
-        if self.imu_publisher is not None:
-            self._publish_imu(buf, (x, y, z, w))
+        if self.imu_output is not None:
+            self.imu_output.publish(buf, header_end, stamp, (x, y, z, w), override)
+        if self._tf is not None:
+            self._tf.publish(sec, nanosec, override or frame_name(key), (x, y, z, w))
 
-    def _publish_imu(self, buf: bytes, xyzw: tuple[float, float, float, float]) -> None:
-        """``imu/data``: the input ``buf`` with orientation ``xyzw`` and the estimator's
-        world-frame attitude covariance (rad², row-major; ``-1`` first if not finite)."""
-        cov = self.estimator.covariance()
-        covariance = tuple(float(v) for v in cov.reshape(9))
-        if not all(math.isfinite(v) for v in covariance):
-            covariance = (-1.0,) + (0.0,) * 8  # REP-145: -1 = orientation unknown
-        msg = decode_imu(buf)
-        frame_id = self._frame_override or msg.frame_id
-        if buf[1] == 1 and frame_id == msg.frame_id:
-            out = with_orientation(buf, decode_imu_sample(buf).data_offset, xyzw, covariance)
-        else:
-            out = encode_imu(msg._replace(frame_id=frame_id, orientation=xyzw,
-                                          orientation_covariance=covariance))
-        self.imu_publisher.publish(out)
+    def _set_publish_imu(self, on: bool) -> None:
+        """Create or destroy the ``imu/data`` output (:mod:`.imu_output`)."""
+        if on and self.imu_output is None:
+            self.imu_output = ImuOutput(self, self._output_qos, self.estimator,
+                                        self._value("orientation_stddev"))
+        elif not on and self.imu_output is not None:
+            output, self.imu_output = self.imu_output, None
+            output.destroy()
+
+    def _switch_source(self, key: bytes) -> None:
+        """The locked IMU timed out and ``key`` takes over: reset the estimator first."""
+        self.estimator.reset()
+        self.get_logger().warn(
+            f"IMU source switched to frame_id '{frame_name(key)}': the locked one was silent "
+            f"for more than source_timeout ({self._lock.timeout:g} s); filter reset")
+
+    def _set_yaw_offset(self, yaw: float) -> None:
+        self._yaw = (math.cos(0.5 * yaw), math.sin(0.5 * yaw))  # of R_z(yaw_offset)
 
     # ------------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
@@ -255,7 +289,7 @@ class AttitudeEstimatorNode(Node):
             diagnostics_array(snapshot, self.get_clock().now().to_msg()))
 
     def diagnostics_snapshot(self) -> DiagnosticsSnapshot:
-        """Current values for /diagnostics; resets the per-period rate counters."""
+        """Current values for /diagnostics; advances the per-period counters and the window."""
         counts = self.counts
         now = time.monotonic()
         elapsed = max(now - self._diag_time, 1e-9)
@@ -263,13 +297,14 @@ class AttitudeEstimatorNode(Node):
         rejected = counts["rejected"] - self._diag_rejected
         self._diag_received, self._diag_rejected = counts["received"], counts["rejected"]
         self._diag_time = now
+        in_window, in_period = self._window.update(now, {k: counts[k] for k in WINDOW_KEYS})
         est = self.estimator
         cov = est.covariance()
-        w, x, y, z = est.quaternion
-        roll, pitch, yaw = quat.to_euler((w, x, y, z))
+        roll, pitch, yaw = quat.to_euler(est.quaternion)
         since = None if self._last_arrival is None else now - self._last_arrival
+        lock = self._lock
         return DiagnosticsSnapshot(
-            frame_id=self._frame_override or self._last_frame_id(),
+            frame_id=self._frame_override or lock.frame_id or frame_name(self._last_key),
             counts=counts, input_rate_hz=received / elapsed, received_in_period=received,
             rejected_in_period=rejected, seconds_since_input=since,
             stale_input_timeout=self._stale_timeout, initialised=bool(est.initialised),
@@ -277,23 +312,30 @@ class AttitudeEstimatorNode(Node):
             at_rest=bool(est.at_rest), gyro_bias=tuple(float(b) for b in est.gyro_bias),
             std_dev_deg=std_dev_deg((float(cov[0, 0]), float(cov[1, 1]), float(cov[2, 2]))),
             roll_pitch_yaw_deg=(math.degrees(roll), math.degrees(pitch), math.degrees(yaw)),
+            topic=self.subscription.topic_name, window_s=self._window.window,
+            threshold=self._threshold, in_window=in_window, in_period=in_period,
+            other_frames=lock.rejected_since(now - self._window.window),
+            expected_frame_id=self._value("expected_frame_id"),
+            publishers=self.subscription.get_publisher_count(),
+            last_rejection=self._last_rejection, mag=est.magnetometer_status(),
+            mag_topic=self.mag_subscription.topic_name,
         )
 
     @property
     def counts(self) -> dict[str, int]:
         """Outcome counts of the estimator plus the node's own (received, published, ...)."""
-        merged = {reason: 0 for reason in REJECTION_REASONS}
+        est = self.estimator
+        merged = dict.fromkeys(REASONS, 0)
         merged.update({o.value: 0 for o in Outcome})
-        merged.update(self.estimator.counts)
-        merged.update(self._node_counts)
-        merged["rejected"] = sum(merged[r] for r in REJECTION_REASONS)
+        merged.update(est.counts)
+        merged.update(est.mag_counts)
+        for key, n in (*self._node_counts.items(), *self.mag_input.counts.items()):
+            merged[key] = merged.get(key, 0) + n
+        merged["stamp_outlier"] = getattr(est, "stamp_outliers", 0)
+        merged["realigned"] = est.realignments
+        merged["source_switch"] = self._lock.switches
+        merged["rejected"] = sum(merged[r] for r in REASONS)
         return merged
-
-    def _last_frame_id(self) -> str:
-        try:
-            return frame_id_of(self._last_buf)
-        except CodecError:
-            return ""
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -308,35 +350,33 @@ class AttitudeEstimatorNode(Node):
         """Validate a parameter change as a whole and apply it; refuse it otherwise.
 
         Estimator fields: a new :class:`EstimatorParameters` is built with ``replace`` (its
-        validation is the authority) and applied to the running estimator.
+        validation is the authority) and handed to the running estimator, which keeps its
+        state. Node fields: checked by :func:`.validate_node_value` (ranges and types by the
+        descriptors), then applied by :meth:`_apply_node_parameter`.
         """
-        core_changes: dict[str, Any] = {}
-        node_changes: dict[str, Any] = {}
+        core: dict[str, Any] = {}
+        node: dict[str, Any] = {}
         for param in parameters:
             if param.name in self._estimator_fields:
-                core_changes[param.name] = param.value
+                core[param.name] = param.value
             else:
                 reason = validate_node_value(param.name, param.value)
                 if reason:
                     return SetParametersResult(successful=False, reason=reason)
-                node_changes[param.name] = param.value
-        if core_changes:
+                node[param.name] = param.value
+        if core:
             try:
-                new = self.estimator_parameters.replace(**core_changes)
+                new = self.estimator_parameters.replace(**core)
             except (ValueError, TypeError) as error:
                 return SetParametersResult(successful=False, reason=str(error))
-            self._apply_estimator_parameters(new)
-        for name, value in node_changes.items():
+            old = self.estimator_parameters
+            changed = sorted(f for f in core if getattr(old, f) != getattr(new, f))
+            self.estimator.set_parameters(new)
+            self.get_logger().info(
+                f"estimator parameters changed ({', '.join(changed) or 'none'}); state kept")
+        for name, value in node.items():
             self._apply_node_parameter(name, value)
         return SetParametersResult(successful=True)
-
-    def _apply_estimator_parameters(self, new: EstimatorParameters) -> None:
-        """Hand ``new`` to the running estimator, which keeps its state."""
-        old = self.estimator_parameters
-        changed = [f for f in self._estimator_fields if getattr(old, f) != getattr(new, f)]
-        self.estimator.set_parameters(new)
-        self.get_logger().info(
-            f"estimator parameters changed ({', '.join(sorted(changed)) or 'none'}); state kept")
 
     def _apply_node_parameter(self, name: str, value: Any) -> None:
         """Apply a validated change of a node parameter (read-only ones never get here;
@@ -349,97 +389,49 @@ class AttitudeEstimatorNode(Node):
         elif name == "stale_input_timeout":
             self._stale_timeout = value
         elif name == "publish_imu":
-            if value and self.imu_publisher is None:
-                self.imu_publisher = self.create_publisher(Imu, "imu/data", self._output_qos)
-            elif not value and self.imu_publisher is not None:
-                publisher, self.imu_publisher = self.imu_publisher, None
-                self.destroy_publisher(publisher)
+            self._set_publish_imu(value)
+        elif name == "orientation_stddev" and self.imu_output is not None:
+            self.imu_output.stddev = value
+            self.imu_output.restart()
+        elif name == "yaw_offset":
+            self._set_yaw_offset(value)
+        elif name == "degradation_window":
+            self._window.window = value
+        elif name == "degradation_threshold":
+            self._threshold = value
+        elif name == "source_timeout":
+            self._lock.timeout = value
+        elif name == "expected_frame_id":
+            before = self._lock.key
+            self._lock.configure(value)
+            if self._lock.key != before and self.estimator.initialised:
+                self.estimator.reset()
+                self.get_logger().warn(f"expected_frame_id set to '{value}': filter reset")
 
     # ------------------------------------------------------------------ logging
-    def _reject(self, reason: str, text: str) -> None:
-        """Count a rejection the node itself detected (the core counts its own) and warn."""
-        if reason in self._node_counts:
+    def _reject(self, reason: str, text: str, counted: bool = False) -> None:
+        """Count a rejection the node itself detected (``counted``: the core did) and warn."""
+        if not counted:
             self._node_counts[reason] += 1
-        self._warn(reason, text)
+        self._last_rejection = f"{reason}: {text}"
+        self._log.warn(reason, text)
 
-    def _warn(self, key: str, text: str) -> None:
-        """Log ``text`` at most once per ``key`` every :data:`WARN_INTERVAL` s (cheap when not)."""
-        now = time.monotonic()
-        last = self._warned_at.get(key)
-        if last is not None and now - last < WARN_INTERVAL:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+    def _log_outcome(self, outcome: Outcome, stamp: float) -> None:
+        """Log an accepted sample that was not a plain update: a degraded one as a
+        rate-limited warning, a (re-)initialisation at most once a second per kind."""
+        if outcome in (Outcome.GYRO_ONLY, Outcome.GYRO_SATURATED):
+            self._log.warn(outcome.value, f"Imu sample at stamp {stamp:.6f} s used for gyro "
+                           f"propagation only ({outcome.value}: accelerometer out of range "
+                           "or gyro saturated)")
             return
-        self._warned_at[key] = now
-        more = self._suppressed.pop(key, 0)
-        suffix = f" ({more} more since the last warning)" if more else ""
-        self.get_logger().warn(text + suffix)
-
-    def _log_reinitialisation(self, outcome: Outcome, stamp: float) -> None:
-        """Info log of a (re-)initialisation at ``stamp`` (s), at most once a second per kind."""
-        last = self._last_stamp
+        if self.imu_output is not None:
+            self.imu_output.restart()  # the covariance restarted too
         if outcome is Outcome.RESET:
-            text = (f"time jumped back {last - stamp:.3f} s (stamp {stamp:.6f} s): "
-                    "filter reset and re-initialised from the accelerometer"
-                    if last is not None else f"filter reset at stamp {stamp:.6f} s")
+            text = (f"IMU stamps jumped back (to {stamp:.6f} s): filter reset and "
+                    "re-initialised from the accelerometer")
         elif outcome is Outcome.GAP:
-            gap = stamp - last if last is not None else float("nan")
-            text = (f"gap of {gap:.3f} s in IMU stamps (> max_dt): filter re-initialised "
-                    f"from the accelerometer at stamp {stamp:.6f} s")
+            text = (f"gap in IMU stamps (> max_dt): filter re-initialised from the "
+                    f"accelerometer at stamp {stamp:.6f} s")
         else:
             text = f"filter initialised from the accelerometer at stamp {stamp:.6f} s"
-        key = "reinit:" + outcome.value
-        now = time.monotonic()
-        if now - self._warned_at.get(key, -math.inf) >= 1.0:
-            self._warned_at[key] = now
-            self.get_logger().info(text)
-
-
-def main(args: list[str] | None = None) -> None:
-    """Console script ``attitude_estimator``: run the node with :class:`~.fast_loop.FastLoop`.
-
-    SIGINT and SIGTERM stop the loop (within ``executor_period``), then the node is destroyed
-    and rclpy shut down, all on this thread, exit status 0. The handlers are ours, not
-    rclpy's: rclpy's shut the context down from another thread while this one may still be
-    tearing down publishers (seen as a segfault in ``destroy_publisher``). Invalid parameters
-    exit with status 1 and the reason on stderr.
-    """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    loop = None
-    status = 0
-    stop = [False]
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop[0] = True
-        if loop is not None:
-            loop.request_stop()
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        node = AttitudeEstimatorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        loop = FastLoop(node, executor)
-        gc.collect()
-        gc.freeze()  # start-up objects (rclpy, numpy, scipy) out of the collector's way
-        if not stop[0]:
-            loop.spin()
-    except ExternalShutdownException:
-        pass
-    except ValueError as error:  # invalid parameters (the message names the field)
-        print(f"attitude_estimator: {error}", file=sys.stderr)
-        status = 1
-    finally:
-        if loop is not None:
-            loop.destroy()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    if status:
-        sys.exit(status)
-
-
-if __name__ == "__main__":
-    main()
+        self._log.info("reinit:" + outcome.value, text, 1.0)

@@ -1,12 +1,16 @@
 """Play a rosbag2 bag into ROS 2, with its recorded timing, as ``ros2 bag play`` does.
 
 ``python -m attitude_estimator.ros.replay BAG [--rate R] [--loop [N]] [--topics T ...]
-[--start S] [--duration D] [--wait-timeout T] [--delay D]``
+[--start S] [--duration D] [--wait-timeout T] [--delay D] [--imu-topic T] [--mag-topic T]``
 
 Every chosen topic is published as raw CDR (no decode / encode), message ``k`` at wall time
 ``t0 + (bag_time_k − bag_time_first) / R``. Before the first message the player waits until
 the IMU topic has at least one subscriber (error after ``--wait-timeout`` s), then ``--delay``
-s more so the subscriber's side of the DDS match settles too. ``--loop N`` plays N times,
+s more so the subscriber's side of the DDS match settles too. The IMU topic is
+``--imu-topic`` where a bag holds several ``Imu`` topics (a MAVROS bag:
+``/mavros/imu/data_raw``; default as :func:`attitude_estimator.data.bags.imu_topic` chooses);
+``--topics`` plays only those (plus ``--mag-topic`` if given); without them every topic is
+played. A progress bar (on a terminal) counts the published messages. ``--loop N`` plays N times,
 ``--loop`` alone forever: each pass repeats the same stamps, so a subscriber sees a backward
 time jump at every restart, exactly as with a real bag loop.
 
@@ -27,7 +31,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from attitude_estimator.data.bags import BagError, bag_time_span, bag_topics, imu_topic, iter_raw
+from attitude_estimator.data.bags import (
+    BagError,
+    bag_time_span,
+    bag_topics,
+    imu_topic,
+    iter_raw,
+    mag_topic,
+    message_counts,
+)
 
 QUEUE_DEPTH = 1000
 LINGER = 0.5  # s between the last message and destroying the publishers
@@ -60,13 +72,16 @@ def message_class(msgtype: str) -> type:
         raise BagError(f"message type {msgtype} is not installed ({package}.{name})") from None
 
 
-def _topics(path: Path, requested: list[str] | None) -> tuple[dict[str, str], str]:
+def _topics(path: Path, requested: list[str] | None, imu_name: str | None = None,
+            mag_name: str | None = None) -> tuple[dict[str, str], str]:
+    """(``{topic: msgtype}`` to play, the IMU topic) of a bag."""
     available = bag_topics(path)
-    imu = imu_topic(available, path)
+    imu = imu_topic(available, path, imu_name)
+    mag = mag_topic(available, path, mag_name)
     if not requested:
         return available, imu
     chosen = {}
-    for topic in requested:
+    for topic in [*requested, *([mag] if mag_name else [])]:
         name = topic if topic.startswith("/") else "/" + topic
         if name not in available:
             raise BagError(f"{path}: no topic {name} (bag has {', '.join(sorted(available))})")
@@ -87,6 +102,9 @@ def play(
     delay: float = 0.5,
     stop: Callable[[], bool] = lambda: False,
     ready: Callable[[], bool] = lambda: True,
+    imu_topic: str | None = None,
+    mag_topic: str | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> PlaybackSummary:
     """Publish the bag through publishers created on ``node`` (an ``rclpy.node.Node``).
 
@@ -101,6 +119,9 @@ def play(
         ready: polled (within ``wait_timeout``) after the subscriber matched, before
             ``delay``: lets an in-process caller wait until its subscriber has seen the
             publisher too.
+        imu_topic: the IMU topic: the one whose subscriber is waited for (if played).
+        mag_topic: a MagneticField topic played along with ``topics``.
+        progress: called with 1 after every published message.
 
     Raises:
         BagError: unreadable bag, unknown topic, uninstalled message type, no subscriber.
@@ -110,7 +131,7 @@ def play(
     if rate <= 0:
         raise ValueError(f"rate must be > 0, got {rate}")
     path = Path(path)
-    chosen, imu = _topics(path, topics)
+    chosen, imu = _topics(path, topics, imu_topic, mag_topic)
     first, _ = bag_time_span(path)
     lo = first + round((start or 0.0) * 1e9)
     hi = lo + round(duration * 1e9) if duration is not None else None
@@ -131,7 +152,7 @@ def play(
         time.sleep(delay)
         summary = PlaybackSummary(published={t: 0 for t in chosen})
         while loops is None or summary.loops < loops:
-            if not _one_pass(path, publishers, lo, hi, rate, summary, stop):
+            if not _one_pass(path, publishers, lo, hi, rate, summary, stop, progress):
                 break
             summary.loops += 1
         from rclpy.duration import Duration
@@ -146,7 +167,8 @@ def play(
 
 
 def _one_pass(path: Path, publishers: dict, lo: int, hi: int | None, rate: float,
-              summary: PlaybackSummary, stop: Callable[[], bool]) -> bool:
+              summary: PlaybackSummary, stop: Callable[[], bool],
+              progress: Callable[[int], None] | None = None) -> bool:
     """Publish one pass; False if ``stop()`` ended it early."""
     wall0 = bag0 = None
     for topic, _, bag_time, raw in iter_raw(path, list(publishers), lo, hi):
@@ -159,6 +181,8 @@ def _one_pass(path: Path, publishers: dict, lo: int, hi: int | None, rate: float
             time.sleep(wait)
         publishers[topic].publish(raw)
         summary.published[topic] += 1
+        if progress is not None:
+            progress(1)
     return True
 
 
@@ -167,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m attitude_estimator.ros.replay",
         description="Play a rosbag2 bag (MCAP / SQLite) into ROS 2 with its recorded timing.",
+        epilog="example (keep DDS on loopback):\n"
+               "  scripts/isolated .venv/bin/python -m attitude_estimator.ros.replay "
+               "bags/px4_sample_log_small --rate 2 --loop 3",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("bag", help="bag folder or .mcap / .db3 file")
     parser.add_argument("--rate", type=float, default=1.0, help="time scale (default 1)")
@@ -179,14 +207,22 @@ def main(argv: list[str] | None = None) -> int:
                         help="s to wait for a subscriber on the IMU topic (default 10)")
     parser.add_argument("--delay", type=float, default=0.5,
                         help="s to wait after the subscriber matched (default 0.5)")
+    parser.add_argument("--imu-topic", metavar="TOPIC",
+                        help="the Imu topic to wait for a subscriber on, where the bag has "
+                             "several (default /imu/data_raw, else the only */data_raw one)")
+    parser.add_argument("--mag-topic", metavar="TOPIC",
+                        help="a MagneticField topic to play along with --topics")
     args = parser.parse_args(argv)
     if args.rate <= 0 or args.loop < 0:
         parser.error("--rate must be > 0 and --loop N >= 1")
-    try:
-        bag_topics(args.bag)  # fail on a bad bag before starting ROS
+    try:  # fail on a bad bag or topic before starting ROS
+        chosen, _ = _topics(Path(args.bag), args.topics, args.imu_topic, args.mag_topic)
+        counts = message_counts(args.bag)
     except BagError as error:
         print(f"replay: error: {error}", file=sys.stderr)
         return 1
+    whole = args.start is None and args.duration is None and args.loop
+    total = sum(counts[t] for t in chosen) * args.loop if whole else None
 
     import rclpy
     from rclpy.node import Node
@@ -196,12 +232,16 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
     node = Node("bag_player")
+    from attitude_estimator.data.progress import progress_bar
+
     try:
-        summary = play(
-            args.bag, node, rate=args.rate, loops=args.loop or None, topics=args.topics,
-            start=args.start, duration=args.duration, wait_timeout=args.wait_timeout,
-            delay=args.delay, stop=lambda: bool(stopping),
-        )
+        with progress_bar(f"replaying {args.bag}", total) as bar:
+            summary = play(
+                args.bag, node, rate=args.rate, loops=args.loop or None, topics=args.topics,
+                start=args.start, duration=args.duration, wait_timeout=args.wait_timeout,
+                delay=args.delay, stop=lambda: bool(stopping), imu_topic=args.imu_topic,
+                mag_topic=args.mag_topic, progress=bar.update,
+            )
     except BagError as error:
         print(f"replay: error: {error}", file=sys.stderr)
         return 1

@@ -1,17 +1,18 @@
 rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
-  custom_data: null
+  custom_data:
+    attitude_estimator.reference_kind: broad
   duration:
     nanoseconds: 59997000000
   files:
   - duration:
       nanoseconds: 59997000000
-    message_count: 51429
+    message_count: 68572
     path: broad_09_breaks_clip.mcap
     starting_time:
       nanoseconds_since_epoch: 21002500000
-  message_count: 51429
+  message_count: 68572
   relative_file_paths:
   - broad_09_breaks_clip.mcap
   ros_distro: rosbags
@@ -88,4 +89,27 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Bool
       type_description_hash: 
         RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9
+  - message_count: 17143
+    topic_metadata:
+      name: /imu/mag
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 100
+        durability: volatile
+        history: keep_last
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: sensor_msgs/msg/MagneticField
+      type_description_hash: 
+        RIHS01_e80f32f56a20486c9923008fc1a1db07bbb273cbbf6a5b3bfa00835ee00e4dff
   version: 9

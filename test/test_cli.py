@@ -1,0 +1,145 @@
+"""Every command behaves: --help with an example (never read as a file name), progress bars
+on a terminal only, one-line errors (ROS-free commands; replay's bar is in test_replay)."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import pty
+import re
+import struct
+import subprocess
+import sys
+import termios
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import DATASETS
+
+REPO = Path(__file__).resolve().parents[1]
+BAGS = REPO / "bags"
+MODULES = ["attitude_estimator.evaluation.evaluate", "attitude_estimator.data.convert",
+           "attitude_estimator.ros.replay", "attitude_estimator.ros.capture"]
+
+
+def on_terminal(args: list[str], timeout: float = 300) -> tuple[int, str]:
+    """Run ``args`` with stderr on a pseudo-terminal; (exit status, what stderr showed)."""
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # 24×120
+    with subprocess.Popen(args, cwd=REPO, stdin=subprocess.DEVNULL,
+                          stdout=subprocess.DEVNULL, stderr=slave) as process:
+        os.close(slave)
+        chunks = []
+        while True:
+            try:
+                data = os.read(master, 65536)
+            except OSError:  # EIO: the terminal's other end closed
+                break
+            if not data:
+                break
+            chunks.append(data)
+        status = process.wait(timeout=timeout)
+    os.close(master)
+    return status, b"".join(chunks).decode(errors="replace")
+
+
+@pytest.mark.parametrize("command", [*MODULES, "scripts/demo"])
+def test_help_with_an_example(command: str) -> None:
+    args = [str(REPO / command)] if command.startswith("scripts/") else [
+        sys.executable, "-m", command]
+    result = subprocess.run([*args, "--help"], cwd=REPO, capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("usage:") and "example" in result.stdout
+    assert result.stderr == ""
+
+
+def test_demo_refuses_bad_arguments_in_one_line(tmp_path: Path) -> None:
+    """Checked before anything starts: a missing bag, not a bag, an unknown option."""
+    for args, words in (([str(tmp_path / "missing_bag")], "no such bag"),
+                        ([str(REPO / "README.md")], "no such bag"),
+                        (["--imu-topic", "/nope", str(BAGS / "px4_sample_log_small")],
+                         "no topic /nope"),
+                        (["--frobnicate"], "unknown option"),
+                        ([str(BAGS / "px4_sample_log_small"), "fast"], "RATE")):
+        result = subprocess.run([str(REPO / "scripts" / "demo"), *args], cwd=REPO,
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode != 0, args
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert lines[-1].startswith("demo: error:") and words in lines[-1], result.stderr
+        assert "Traceback" not in result.stderr
+
+
+def test_progress_bars_on_a_terminal_only(tmp_path: Path) -> None:
+    trial = DATASETS / "px4" / "sample_appended_multiple.ulg"
+    (tmp_path / "est").mkdir()
+    commands = {
+        "evaluating": [sys.executable, "-m", MODULES[0], str(trial), "--estimates",
+                       str(tmp_path / "est")],
+        "writing": [sys.executable, "-m", MODULES[1], str(BAGS / "px4_sample_log_small"),
+                    str(tmp_path / "bag")],
+        "reading": [sys.executable, "-m", MODULES[3],
+                    str(tmp_path / "est" / "sample_appended_multiple.csv"), "--summarise",
+                    str(BAGS / "px4_sample_appended_multiple")],
+    }
+    for word, args in commands.items():
+        status, shown = on_terminal(args)
+        assert status == 0, shown
+        assert word in shown and "\r" in shown, (word, shown)
+        assert re.search(r"\b[1-9][0-9.]*k?(sample|msg)\b|\b[1-9][0-9]?%\|", shown), shown
+    piped = subprocess.run(commands["evaluating"], cwd=REPO, capture_output=True, text=True,
+                           timeout=300)
+    assert piped.returncode == 0 and piped.stderr == ""  # no bar on a pipe
+
+
+def test_summarise_refuses_estimates_of_another_bag(tmp_path: Path) -> None:
+    """Today's "0.0 % covered" with exit 0 is now a one-line error."""
+    from attitude_estimator.data.estimates_csv import EstimatesWriter
+    from attitude_estimator.data.loaders import load_file
+    from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
+
+    rec = load_file(BAGS / "px4_sample_log_small")
+    csv = tmp_path / "other.csv"
+    with EstimatesWriter(csv) as writer:
+        for ns in rec.stamps_ns[:50] + 7:  # 7 ns off every IMU stamp
+            writer.write(*nanoseconds_to_stamp(int(ns)), (1.0, 0.0, 0.0, 0.0))
+    for args, words in (([str(csv), "--summarise", str(BAGS / "px4_sample_log_small")],
+                         "none of its 50 estimates is stamped like an IMU sample"),
+                        ([str(csv), "--summarise", str(BAGS / "px4_sample_log_small"),
+                          "--plot", str(tmp_path / "missing" / "p.png")], "no such folder"),
+                        ([str(csv), "--plot", str(tmp_path / "p.png")], "--summarise")):
+        result = subprocess.run([sys.executable, "-m", MODULES[3], *args], cwd=REPO,
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode in (1, 2), result.stderr
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert words in lines[-1] and "Traceback" not in result.stderr, result.stderr
+        if result.returncode == 1:
+            assert len(lines) == 1
+    assert not (tmp_path / "missing").exists() and not (tmp_path / "p.png").exists()
+
+
+def test_summarise_plot_shows_the_error_over_time(tmp_path: Path) -> None:
+    """The figure of capture --summarise --plot (and the demo): error panel with the motion
+    phases shaded, then roll and pitch."""
+    import matplotlib.image
+
+    from attitude_estimator.core.batch import estimate_batch
+    from attitude_estimator.data.bags import load_bag
+    from attitude_estimator.data.estimates_csv import EstimatesWriter
+    from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
+    from attitude_estimator.evaluation.bag_summary import summarise
+
+    bag = BAGS / "broad_09_breaks_clip"
+    rec = load_bag(bag)
+    q = estimate_batch(rec.stamps, rec.gyro, rec.accel).quaternions
+    with EstimatesWriter(tmp_path / "a.csv") as writer:
+        for ns, row in zip(rec.stamps_ns, q, strict=True):
+            writer.write(*nanoseconds_to_stamp(int(ns)), tuple(row))
+    text = summarise(tmp_path / "a.csv", bag, plot=tmp_path / "p.png")
+    assert "100.0 % covered" in text and f"plot: {tmp_path / 'p.png'}" in text
+    image = matplotlib.image.imread(tmp_path / "p.png")[..., :3]
+    top = image[: image.shape[0] // 3]  # the error panel
+    shaded = np.all(np.abs(top - 0.88) < 0.02, axis=-1)  # the motion phases' grey
+    assert shaded.mean() > 0.05
+    assert image.shape[0] > 600
