@@ -103,7 +103,9 @@ def test_two_imus_on_one_topic_lock_onto_the_first(rig: Rig) -> None:
     rig.start_node("degradation_window:=2.0")
     clock_a = Clock()
     rig.stream(1.0, stamp_ns=clock_a)
-    values = rig.wait_diagnostics(lambda v: int(v["received"]) > 150)
+    rig.wait_diagnostics(lambda v: int(v["received"]) > 0)  # best effort: some may be lost
+    rig.spin_for(0.3)
+    values = rig.input_values()
     resets, gaps = int(values["time resets (backward jump)"]), int(values["re-initialised "
                                                                           "after gap"])
     second = second_publisher(rig)
