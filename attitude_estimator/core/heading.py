@@ -197,22 +197,12 @@ class HeadingFusion:
             cz = wx * my - wy * mx
             mx, my, mz = (c * mx + s * cx + k * wx, c * my + s * cy + k * wy,
                           c * mz + s * cz + k * wz)
-        qw, qx, qy, qz = self._q
-        tx = 2.0 * (qy * mz - qz * my)
-        ty = 2.0 * (qz * mx - qx * mz)
-        tz = 2.0 * (qx * my - qy * mx)
-        ex = mx + qw * tx + qy * tz - qz * ty
-        ey = my + qw * ty + qz * tx - qx * tz
-        ez = mz + qw * tz + qx * ty - qy * tx
+        q = self._q
+        ex, ey, ez = rotate(*q, mx, my, mz)  # the field in the world frame
         detector = self._mag_detector
         estimator = self._mag_latency
         if estimator.enabled and detector.trusted and stamp >= estimator.next_stamp:
-            tx = 2.0 * (qy * wz - qz * wy)  # ω in the world frame
-            ty = 2.0 * (qz * wx - qx * wz)
-            tz = 2.0 * (qx * wy - qy * wx)
-            ox = wx + qw * tx + qy * tz - qz * ty
-            oy = wy + qw * ty + qz * tx - qx * tz
-            oz = wz + qw * tz + qx * ty - qy * tx
+            ox, oy, oz = rotate(*q, wx, wy, wz)  # ω in the world frame
             ux = oy * ez - oz * ey
             uy = oz * ex - ox * ez
             uz = ox * ey - oy * ex

@@ -33,6 +33,7 @@ class Outcome(str, enum.Enum):
     # rejected by the node before the core sees the sample
     NO_GYRO = "no_gyro"
     MALFORMED = "malformed"
+    OTHER_SOURCE = "other_source"  # another IMU than the locked one on the topic
 
     @property
     def accepted(self) -> bool:
@@ -42,7 +43,7 @@ class Outcome(str, enum.Enum):
 
 ACCEPTED = frozenset({Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP,
                       Outcome.GYRO_ONLY, Outcome.GYRO_SATURATED})
-NODE_ONLY = frozenset({Outcome.NO_GYRO, Outcome.MALFORMED})
+NODE_ONLY = frozenset({Outcome.NO_GYRO, Outcome.MALFORMED, Outcome.OTHER_SOURCE})
 """Reasons only the ROS node can see: the core never returns (or counts) them."""
 CORE_OUTCOMES: tuple[Outcome, ...] = tuple(o for o in Outcome if o not in NODE_ONLY)
 """What :meth:`AttitudeEstimator.update` can return (the keys of its ``counts``)."""

@@ -46,9 +46,8 @@ OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 
-REASONS: tuple[str, ...] = REJECTION_REASONS + tuple(
-    r for r in (OTHER_SOURCE,) if r not in REJECTION_REASONS)
-"""Every reason the node drops a message for: the core's list plus the node's own."""
+REASONS: tuple[str, ...] = REJECTION_REASONS
+"""Every reason the node drops a message for (core/outcome.py: the core's and the node's)."""
 REINITIALISATIONS = ("reset", "gap", "realigned", "source_switch")
 """Counter keys of the events that restart (part of) the filter state."""
 DEGRADED = ("gyro_only", "gyro_saturated")

@@ -19,7 +19,9 @@ gives without decoding text: a slice and a bytes comparison per message.
 
 from __future__ import annotations
 
-OTHER_SOURCE = "other_source"
+from attitude_estimator.core.outcome import Outcome
+
+OTHER_SOURCE = Outcome.OTHER_SOURCE.value
 """Rejection reason (counter key) of messages from another IMU than the locked one."""
 MAX_OTHERS = 8
 """Other frames remembered by name (garbage frame_ids must not grow memory)."""
