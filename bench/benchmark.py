@@ -91,6 +91,13 @@ def node_command() -> list[str] | None:
 CONSUMERS = {"relay": lambda: [PYTHON, str(BENCH / "relay.py")], "node": node_command}
 NODE_ARGS: list[str] = []
 """Extra ``--ros-args`` for the node (``--node-args``), e.g. ``-p publish_imu:=false``."""
+SOURCE_ARGS: list[str] = []
+"""Extra options of every ``imu_source.py`` started (``--mag-rate``)."""
+EXAMPLE = """\
+examples (the script isolates DDS itself):
+  .venv/bin/python bench/benchmark.py --quick --no-core              # 1 kHz and 4 kHz, < 1 min
+  .venv/bin/python bench/benchmark.py --quick --no-core --mag-rate 100   # issue 12's check
+"""
 
 
 def start(cmd: list[str], log: Path | None = None) -> subprocess.Popen:
@@ -115,7 +122,7 @@ def imu_source(rate: float, stamps_out: str | None = None, wait: int = 1,
                extra: list[str] | None = None) -> subprocess.Popen:
     """Start ``bench/imu_source.py`` (JSON lines on its stdout); ``extra``: more options."""
     cmd = [PYTHON, str(BENCH / "imu_source.py"), "--rate", str(rate), "--wait-subscribers",
-           str(wait), *(extra or [])]
+           str(wait), *SOURCE_ARGS, *(extra or [])]
     if stamps_out:
         cmd += ["--stamps-out", stamps_out]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
@@ -409,7 +416,9 @@ def table(results: dict) -> str:
     lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy "
              f"{m['rclpy']}, {m['rmw']}, load {m['load_avg_1min']:.2f}, DDS {results['isolation']}",
              f"node arguments: {results.get('node_args') or 'none'}; imu/data subscribed: "
-             f"{results.get('imu_subscriber', False)}",
+             f"{results.get('imu_subscriber', False)}; magnetometer: "
+             + (f"{results['mag_rate_hz']:g} Hz on imu/mag (the node takes it, the relay does "
+                "not; µs/input are per IMU message)" if results.get("mag_rate_hz") else "none"),
              "", "| consumer | rate | in Hz | out Hz | imu/data Hz | CPU µs/input | "
              "(schedstat) | CPU µs/output | CPU % | delivered % | p50 µs | p99 µs |",
              "|---" * 12 + "|"]
@@ -450,7 +459,8 @@ def table(results: dict) -> str:
 
 
 def checks(results: dict) -> list[tuple[str, bool]]:
-    """The targets of issue 6, each with whether it holds in this run."""
+    """The targets of issues 6 and 12 (with ``--mag-rate``), each with whether it holds in
+    this run."""
     out = []
     dds = results["dds"]
     if "node" in dds and "relay" in dds:
@@ -463,6 +473,11 @@ def checks(results: dict) -> list[tuple[str, bool]]:
             if pn["rate_hz"] == 1000.0:
                 out.append((f"node delivers {pn['delivered_pct']:.2f} % at 1k (≥ 99 %)",
                             pn["delivered_pct"] >= 99.0))
+            mag = results.get("mag_rate_hz", 0.0)
+            if pn["rate_hz"] == 1000.0 and mag:  # issue 12
+                ratio = pn["cpu_us_per_msg"] / pr["cpu_us_per_msg"]
+                out.append((f"node CPU per IMU message with a {mag:g} Hz magnetometer "
+                            f"{ratio:.2f} × the IMU-only relay at 1k (≤ 0.5)", ratio <= 0.5))
     core = results.get("core")
     if core:
         out.append((f"core {core['update_us_ekf_on']:.1f} µs/sample EKF on (≤ 15)",
@@ -472,7 +487,8 @@ def checks(results: dict) -> list[tuple[str, bool]]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=EXAMPLE,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="< 1 min version")
     parser.add_argument("--json", default=str(BENCH / "results.json"), help="output file")
     parser.add_argument("--trials", type=int, default=12, help="BROAD trials for offline eval")
@@ -481,17 +497,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-dds", action="store_true", help="skip the DDS benchmark")
     parser.add_argument("--node-args", default="", help="ROS arguments for the node, e.g. "
                         "'-p publish_imu:=false' (default: none; imu/data is on)")
+    parser.add_argument("--mag-rate", type=float, default=0.0, help="Hz: the source also "
+                        "publishes sensor_msgs/MagneticField on imu/mag (the node takes it, "
+                        "the relay does not) and a PASS/FAIL line checks issue 12's target "
+                        "at 1 kHz; default 0 = none")
     parser.add_argument("--no-imu-subscriber", action="store_true",
                         help="do not subscribe to imu/data (the node's second output)")
     parser.add_argument("--node-command", default="", help="command that starts the node "
                         "instead of the console script, e.g. another checkout's "
-                        "'env PYTHONPATH=/tmp/old python -m attitude_estimator.ros.node'")
+                        "'env PYTHONPATH=/tmp/old python -P -m attitude_estimator.ros.run' "
+                        "(-P: else the repository's own package, in the working directory, "
+                        "shadows PYTHONPATH)")
     args = parser.parse_args(argv)
     isolation = ensure_isolated(str(Path(__file__).resolve()), argv)
+    if args.mag_rate > 0:
+        SOURCE_ARGS[:] = ["--mag-rate", str(args.mag_rate)]
     rates = [1000.0, 4000.0] if args.quick else [200.0, 1000.0, 4000.0, 0.0]
     warmup, window, startups = (1.0, 2.5, 1) if args.quick else (1.5, 6.0, 3)
     results: dict = {"machine": machine(), "isolation": isolation, "quick": args.quick,
-                     "window_s": window, "dds": {}}
+                     "window_s": window, "mag_rate_hz": args.mag_rate, "dds": {}}
     log = Path(tempfile.gettempdir()) / "attitude_bench_consumers.log"
     if not args.no_dds:
         import rclpy

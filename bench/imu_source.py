@@ -18,13 +18,18 @@ noise (constant yaw rate keeps the specific force level), covariances on the dia
 orientation_covariance[0] = −1 (no orientation). Messages are serialised once (a ring of
 templates) and only the stamp bytes are patched per send, so the publisher stays cheap.
 
+``--mag-rate HZ`` also publishes ``sensor_msgs/MagneticField`` on ``imu/mag`` (``--mag-topic``,
+same QoS, same absolute schedule and send-time stamps): a constant Earth field of
+:data:`MAG_FIELD` (ENU world: 20 µT north, 45 µT down, |B| ≈ 49 µT) seen by the turning sensor,
+i.e. rotated by the source's yaw ``YAW_RATE · (stamp − first IMU stamp)`` (see
+:class:`MagTemplate`), with no noise.
+
 ``--malformed F`` replaces a fraction F of the messages by a bad one (see :class:`Malformer`:
 NaN / ±Inf / 1e30 in a random gyro or accel component, zero accel, a stale stamp) and
 ``--gap-every S`` pauses sending for ``--gap`` s about every S s (a forward stamp gap).
 
-Run ``python bench/imu_source.py --help``; at the end (SIGINT/SIGTERM or ``--duration``) it
-prints a JSON summary and, with ``--stamps-out FILE``, writes every good message's stamp (int64
-ns).
+At the end (SIGINT/SIGTERM or ``--duration``) it prints a JSON summary and, with
+``--stamps-out FILE``, writes every good message's stamp (int64 ns).
 """
 
 from __future__ import annotations
@@ -45,7 +50,14 @@ from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
 
 GRAVITY = 9.81  # m/s²
 YAW_RATE = 0.2  # rad/s
+MAG_FIELD = (0.0, 20e-6, -45e-6)
+"""T, the Earth's field in the ENU world (east, north, up): 20 µT north, 45 µT down."""
 _STAMP = struct.Struct("<iI")
+_VECTOR = struct.Struct("<3d")
+EXAMPLE = """\
+example (inside scripts/isolated: DDS; 1 kHz IMU + 100 Hz magnetometer for 10 s):
+  scripts/isolated .venv/bin/python bench/imu_source.py --rate 1000 --mag-rate 100 --duration 10
+"""
 
 
 def imu_message(
@@ -111,6 +123,38 @@ class ImuTemplates:
         return self.prefix + _STAMP.pack(*nanoseconds_to_stamp(stamp_ns)) + tail
 
 
+class MagTemplate:
+    """Serialised ``sensor_msgs/MagneticField`` messages of the turning sensor: one template,
+    stamp and field patched per message.
+
+    The sensor's yaw at stamp t is ``YAW_RATE · (t − t0)`` (t0: the first IMU stamp, the
+    IMU's gyro integrates to the same), so the body-frame field is
+    ``R_z(yaw)ᵀ · MAG_FIELD``; the covariance is diagonal (0.1 µT)².
+    """
+
+    def __init__(self, frame_id: str = "imu_link") -> None:
+        from rclpy.serialization import serialize_message
+        from sensor_msgs.msg import MagneticField
+
+        msg = MagneticField()
+        msg.header.frame_id = frame_id
+        msg.magnetic_field_covariance = _diagonal(1e-14)
+        self._buf = bytearray(serialize_message(msg))
+        if self._buf[:2] != b"\x00\x01":
+            raise RuntimeError("expected little-endian CDR from rmw")
+        end = 16 + len(frame_id.encode()) + 1  # past the frame_id's NUL
+        self._field_offset = end + (-(end - 4) % 8)  # first float64 (CDR alignment)
+
+    def make(self, stamp_ns: int, t0_ns: int) -> bytes:
+        """The message stamped ``stamp_ns`` for a yaw of ``YAW_RATE · (stamp − t0)``."""
+        yaw = YAW_RATE * (stamp_ns - t0_ns) * 1e-9
+        c, s = math.cos(yaw), math.sin(yaw)
+        mx, my, mz = MAG_FIELD
+        _STAMP.pack_into(self._buf, 4, *nanoseconds_to_stamp(stamp_ns))
+        _VECTOR.pack_into(self._buf, self._field_offset, c * mx + s * my, c * my - s * mx, mz)
+        return bytes(self._buf)
+
+
 class Malformer:
     """Bad messages for the soak run, one kind chosen uniformly per call.
 
@@ -170,7 +214,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     """Publish until ``args.duration`` passes or SIGINT/SIGTERM; returns the summary."""
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
-    from sensor_msgs.msg import Imu
+    from sensor_msgs.msg import Imu, MagneticField
 
     stop = _Stop()
     signal.signal(signal.SIGTERM, stop)
@@ -180,6 +224,11 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     node = rclpy.create_node("bench_imu_source")
     publisher = node.create_publisher(Imu, args.topic, qos_profile_sensor_data)
     templates = ImuTemplates(frame_id=args.frame_id)
+    mag = publish_mag = None
+    if args.mag_rate > 0:
+        mag = MagTemplate(args.frame_id)
+        publish_mag = node.create_publisher(MagneticField, args.mag_topic,
+                                            qos_profile_sensor_data).publish
     deadline = time.monotonic() + args.match_timeout
     while publisher.get_subscription_count() < args.wait_subscribers and not stop.requested:
         if time.monotonic() > deadline:
@@ -198,6 +247,8 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     sent = gaps = skipped = 0
     max_burst = max(1, round(args.max_burst * args.rate))
     stamp = 0
+    mag_period = 1.0 / args.mag_rate if mag is not None else math.inf
+    mag_start, mag_sent, t0_ns = start, 0, None  # t0_ns: first IMU stamp (yaw 0)
     while not stop.requested:
         now = time.monotonic()
         if now >= end:
@@ -209,6 +260,8 @@ def run(args: argparse.Namespace) -> dict[str, object]:
             now = time.monotonic()
             if period:
                 start += max(int((now - start) / period) - sent, 0) * period
+            if mag is not None:
+                mag_start += max(int((now - mag_start) / mag_period) - mag_sent, 0) * mag_period
         due = int((now - start) / period) + 1 if period else sent + 64
         if period and due - sent > max_burst:  # woken very late: skip, don't flood
             skipped += due - sent - max_burst
@@ -224,9 +277,20 @@ def run(args: argparse.Namespace) -> dict[str, object]:
             else:
                 publish(templates.next(stamp))
                 stamps.append(stamp)
+            if t0_ns is None:
+                t0_ns = stamp
             sent += 1
+        if mag is not None:  # the magnetometer's own schedule, checked at every wake-up
+            mag_due = int((time.monotonic() - mag_start) / mag_period) + 1
+            if mag_due - mag_sent > 1:  # late by more than one period: skip, don't flood
+                mag_start += (mag_due - mag_sent - 1) * mag_period
+                mag_due = mag_sent + 1
+            while mag_sent < mag_due:
+                publish_mag(mag.make(time.time_ns(), t0_ns or 0))
+                mag_sent += 1
         if period:
-            time.sleep(max(0.0, start + sent * period - time.monotonic()))
+            wake = min(start + sent * period, mag_start + mag_sent * mag_period)
+            time.sleep(max(0.0, wake - time.monotonic()))
     elapsed = time.monotonic() - begin
     if args.stamps_out:
         with open(args.stamps_out, "wb") as out:
@@ -237,13 +301,18 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     node.destroy_node()
     rclpy.try_shutdown()
     return {"event": "done", "sent": sent, "good": len(stamps), "seconds": elapsed,
-            "rate": sent / max(elapsed, 1e-9), "gaps": gaps,
+            "rate": sent / max(elapsed, 1e-9), "gaps": gaps, "mag_sent": mag_sent,
             "skipped": skipped, "malformed": malformer.counts if malformer else {}}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=EXAMPLE,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rate", type=float, default=1000.0, help="Hz; 0 = as fast as possible")
+    parser.add_argument("--mag-rate", type=float, default=0.0, help="Hz of sensor_msgs/"
+                        "MagneticField on --mag-topic (constant field turning with the "
+                        "source's yaw); 0 = none")
+    parser.add_argument("--mag-topic", default="imu/mag")
     parser.add_argument("--duration", type=float, default=0.0, help="s; 0 = until SIGINT/TERM")
     parser.add_argument("--topic", default="imu/data_raw")
     parser.add_argument("--frame-id", default="imu_link")

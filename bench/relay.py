@@ -3,10 +3,14 @@
 Subscribes ``sensor_msgs/Imu`` on ``imu/data_raw`` (sensor-data QoS), publishes
 ``geometry_msgs/QuaternionStamped`` on ``attitude`` (reliable, depth 10) with the input's
 header and orientation copied, and runs ``rclpy.spin``: no filtering at all, so whatever it
-costs per message is the price of rclpy message handling alone.
+costs per message is the price of rclpy message handling alone. Runs until SIGINT/SIGTERM;
+ROS arguments (remaps) go after ``--ros-args``.
 """
 
 from __future__ import annotations
+
+import argparse
+import sys
 
 import rclpy
 from geometry_msgs.msg import QuaternionStamped
@@ -31,7 +35,17 @@ class Relay(Node):
         self.publisher.publish(out)
 
 
+EXAMPLE = """\
+example (inside scripts/isolated: DDS; feed it with bench/imu_source.py):
+  scripts/isolated .venv/bin/python bench/relay.py --ros-args -r imu/data_raw:=/imu
+"""
+
+
 def main() -> None:
+    own = sys.argv[1:sys.argv.index("--ros-args")] if "--ros-args" in sys.argv else sys.argv[1:]
+    argparse.ArgumentParser(  # before rclpy.init: --help prints and exits, nothing spins
+        description=__doc__.split("\n\n")[0], epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter).parse_args(own)
     rclpy.init()
     try:
         rclpy.spin(Relay())

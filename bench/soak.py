@@ -201,7 +201,10 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example (the script isolates DDS itself; a 60 s soak):\n"
+               "  .venv/bin/python bench/soak.py --seconds 60\n")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--seconds", type=float, help="overrides --minutes")
     parser.add_argument("--rate", type=float, default=1000.0, help="Hz")

@@ -6,6 +6,7 @@ Prints numbers only; nothing here is asserted (no timed tests).
 
 from __future__ import annotations
 
+import argparse
 import glob
 import sys
 import time
@@ -18,6 +19,7 @@ from attitude_estimator.core.batch import estimate_batch
 from attitude_estimator.core.estimator import AttitudeEstimator
 from attitude_estimator.core.parameters import EstimatorParameters
 from attitude_estimator.data.broad import load_broad
+from attitude_estimator.data.recording import LoadError
 
 
 def per_sample_us(stamps, gyro, accel, params: EstimatorParameters, repeat: int = 3) -> float:
@@ -74,10 +76,26 @@ def filterpy_us(n: int = 5000) -> tuple[float, float]:
     return functional, cls
 
 
-def main() -> None:
-    path = sys.argv[1] if len(sys.argv) > 1 else sorted(
-        glob.glob(str(Path(__file__).resolve().parents[2] / "shared/datasets/broad/*.hdf5")))[0]
-    rec = load_broad(path)
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example (no DDS involved):\n"
+               "  .venv/bin/python bench/tune_core.py ../shared/datasets/broad/"
+               "02_undisturbed_slow_rotation_B.hdf5\n")
+    parser.add_argument("trial", nargs="?", help="BROAD trial (.hdf5); default: the first "
+                        "one in shared/datasets/broad beside the repository")
+    args = parser.parse_args(argv)
+    path = args.trial
+    if path is None:
+        trials = sorted(glob.glob(str(Path(__file__).resolve().parents[2]
+                                      / "shared/datasets/broad/*.hdf5")))
+        if not trials:
+            parser.error("no BROAD trial found beside the repository: give one")
+        path = trials[0]
+    try:
+        rec = load_broad(path)
+    except LoadError as error:
+        parser.error(str(error))
     stamps, gyro, accel = rec.stamps, rec.gyro, rec.accel
     p = EstimatorParameters()
     print(f"{path}: {len(stamps)} samples")
@@ -87,7 +105,8 @@ def main() -> None:
     print(f"estimate_batch:   {batch_rate(stamps, gyro, accel, p):8.0f} samples/s")
     f, c = filterpy_us()
     print(f"filterpy predict+update: functional {f:.1f} µs, KalmanFilter class {c:.1f} µs")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -13,6 +13,11 @@
     integrator: "exponential"
     # World frame of the output orientation (REP-103 ENU, or NED); one of: enu, ned
     world_frame: "enu"
+    # imu_filter_madgwick's name: rotation about the world z axis (up in ENU, down in NED) applied
+    # to the output orientation, q_out = R_z(yaw_offset) ⊗ r ⊗ q (e.g. a known initial heading:
+    # without a magnetometer the heading starts at 0); the state is not turned, so the tools and the
+    # node report alike [rad]; -6.28319 ≤ value ≤ 6.28319 rad
+    yaw_offset: 0.0
     # How the IMU samples the rate: 'instantaneous' (the rate at the stamp; the step from the
     # previous stamp integrates the mean of both ends) or 'interval_mean' (each sample is already
     # the mean rate over the interval ending at its stamp, e.g. PX4 delta angles); one of:
@@ -50,6 +55,11 @@
     # Gyro angle random walk (white rate noise density) driving the attitude error [rad/s/√Hz];
     # 1e-06 ≤ value ≤ 1 rad/s/√Hz
     gyro_noise_density: 0.005
+    # Attitude random walk per radian turned (about any axis: gyro scale-factor and misalignment
+    # errors grow with the rotation, not with time), added to the gyro noise of the tilt axes (the
+    # heading has heading_rotation_noise, of the same size, for turns about the vertical)
+    # [rad/√rad]; 0 ≤ value ≤ 1 rad/√rad
+    gyro_rotation_noise: 0.005
     # Gyro bias random walk [rad/s²/√Hz]; 0 ≤ value ≤ 0.1 rad/s²/√Hz
     gyro_bias_random_walk: 2.0e-05
     # Initial standard deviation of each gyro bias component [rad/s]; 1e-06 ≤ value ≤ 1 rad/s
@@ -62,6 +72,11 @@
     # Time constant of the low-pass filter applied to the accelerometer rotated into the (almost
     # inertial) world frame: cancels linear accelerations that average out [s]; 0 ≤ value ≤ 60 s
     accel_lowpass_tau: 3.0
+    # Damping ratio ζ of the second-order gravity low-pass (poles at ω_c = 2ζ / accel_lowpass_tau,
+    # so its DC delay stays accel_lowpass_tau): 1/√2 is Butterworth (as VQF; half the leakage of
+    # fast linear accelerations of ζ = 1 at the same delay), 1 two cascaded first-order stages of
+    # accel_lowpass_tau / 2; 0.5 ≤ value ≤ 1
+    accel_lowpass_damping: 0.7071067811865476
     # Accelerometer-norm deviation ||a|-g| that opens a shock / acceleration episode [g]; 0.01 ≤
     # value ≤ 100 g
     shock_threshold: 0.5
@@ -127,6 +142,11 @@
     # interval) of the state's stamp is used, the orientation taken to its stamp by the current
     # rate; a farther one is stale or ahead [s]; 0 ≤ value ≤ 1 s
     mag_max_offset: 0.02
+    # A magnetometer sample waits until the IMU stream is this far past its stamp, then it is
+    # matched at that IMU sample: its place among the IMU samples follows from the stamps alone, so
+    # live equals offline whenever it arrives within this of the IMU sample stamped like it (below
+    # mag_max_offset) [s]; 0 ≤ value ≤ 0.5 s
+    mag_hold: 0.01
     # Delay of the magnetometer behind its stamps (its own filtering); with mag_latency_estimate,
     # the value used until the online estimate is confident [s]; 0 ≤ value ≤ 0.2 s
     mag_latency: 0.0
@@ -181,11 +201,6 @@
     # each axis of imu/data's orientation_covariance (a floor for model errors the filter does not
     # know of); 0 = the filter's covariance alone [rad]; 0 ≤ value ≤ 3.14159 rad
     orientation_stddev: 0.0
-    # imu_filter_madgwick's name: rotation about the world z axis (up in ENU, down in NED) applied
-    # to every published orientation, q_out = R_z(yaw_offset) ⊗ q (e.g. the known initial heading:
-    # the 6D heading starts at 0); not applied by the offline tools [rad]; -6.28319 ≤ value ≤
-    # 6.28319 rad
-    yaw_offset: 0.0
     # Publish every n-th accepted estimate (1 = all); the filter still uses every sample; 1 ≤ value
     # ≤ 10000
     publish_decimation: 1
@@ -228,7 +243,9 @@
     # subscriptions (imu/data_raw, imu/mag, /clock with use_sim_time) are waited on and served on
     # arrival [s]; 0.001 ≤ value ≤ 1 s (read-only)
     executor_period: 0.05
-    # Fast loop of the console script only: minimum time between wake-ups. > 0 batches IMU messages
-    # (less CPU per message at high rates) and adds up to this much latency; 0 = process every
-    # message on arrival [s]; 0 ≤ value ≤ 0.05 s (read-only)
-    min_wake_interval: 0.0
+    # Fast loop of the console script only: minimum time between wake-ups that take messages. Inputs
+    # slower than 1/min_wake_interval are processed on arrival; faster ones in batches (each wake-up
+    # costs ~20 µs in rcl_wait plus context switches; a batch shares it), each message delayed by
+    # less than this: at 2 ms, IMUs up to 500 Hz are unaffected, 1 kHz goes in pairs, 4 kHz in
+    # batches of 8; 0 = every message on arrival [s]; 0 ≤ value ≤ 0.05 s (read-only)
+    min_wake_interval: 0.002

@@ -20,7 +20,8 @@ from conftest import DATASETS
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / "bags"
 MODULES = ["attitude_estimator.evaluation.evaluate", "attitude_estimator.data.convert",
-           "attitude_estimator.ros.replay", "attitude_estimator.ros.capture"]
+           "attitude_estimator.ros.replay", "attitude_estimator.ros.capture",
+           "attitude_estimator.evaluation.mag_calibration"]
 
 
 def on_terminal(args: list[str], timeout: float = 300) -> tuple[int, str]:
@@ -44,7 +45,7 @@ def on_terminal(args: list[str], timeout: float = 300) -> tuple[int, str]:
     return status, b"".join(chunks).decode(errors="replace")
 
 
-@pytest.mark.parametrize("command", [*MODULES, "scripts/demo"])
+@pytest.mark.parametrize("command", [*MODULES, "scripts/demo", "scripts/setup", "scripts/isolated"])
 def test_help_with_an_example(command: str) -> None:
     args = [str(REPO / command)] if command.startswith("scripts/") else [
         sys.executable, "-m", command]
@@ -143,3 +144,34 @@ def test_summarise_plot_shows_the_error_over_time(tmp_path: Path) -> None:
     shaded = np.all(np.abs(top - 0.88) < 0.02, axis=-1)  # the motion phases' grey
     assert shaded.mean() > 0.05
     assert image.shape[0] > 600
+
+
+def test_summarise_shows_heading_when_the_bag_has_a_magnetometer(tmp_path: Path) -> None:
+    """9D (the bag carries /imu/mag, the estimate used it): yaw beside the reference's, BROAD's
+    heading and total RMSE, and a heading-error and a yaw panel in the figure."""
+    import matplotlib.image
+
+    from attitude_estimator.core.batch import estimate_batch
+    from attitude_estimator.core.parameters import EstimatorParameters
+    from attitude_estimator.data.bags import load_bag
+    from attitude_estimator.data.estimates_csv import write_estimates
+    from attitude_estimator.evaluation import metrics
+    from attitude_estimator.evaluation.bag_summary import summarise
+    from attitude_estimator.evaluation.trial import magnetometer_input
+
+    bag = BAGS / "broad_09_breaks_clip"
+    rec = load_bag(bag)
+    assert rec.mag is not None
+    q = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters(),
+                       *magnetometer_input(rec, EstimatorParameters())).quaternions
+    write_estimates(tmp_path / "a.csv", rec.stamps, q)
+    text = summarise(tmp_path / "a.csv", bag, plot=tmp_path / "p.png")
+    scores = metrics.evaluate_trial(q, rec, heading=True)
+    assert "ref yaw" in text and "yaw is the absolute (9D) heading" in text
+    assert f"heading RMSE (9D, BROAD's definition) vs broad reference over motion phases: " \
+           f"{scores.heading_rmse_deg:.3f} deg; total RMSE {scores.total_rmse_deg:.3f}" in text
+    assert scores.heading_rmse_deg < 3.0
+    tall = matplotlib.image.imread(tmp_path / "p.png").shape[0]
+    plain = summarise(tmp_path / "a.csv", bag, plot=tmp_path / "q.png", mag_used=False)
+    assert "heading RMSE" not in plain and "ref yaw" not in plain
+    assert tall > 1.4 * matplotlib.image.imread(tmp_path / "q.png").shape[0]  # 5 vs 3 panels

@@ -183,6 +183,7 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path: Path) -> None:
         ((str(BROAD_TRIAL), str(existing)), "exists already"),
         ((str(BROAD_TRIAL), str(tmp_path / "o4"), "--start", "9999"), "no IMU sample inside"),
         ((str(notes), str(tmp_path / "o5")), "not a BROAD .hdf5 trial or rosbag2 bag"),
+        ((str(BROAD_TRIAL), str(tmp_path / "nodir" / "o6")), "no such folder"),
     ]
     for args, words in cases:
         result = run_cli(*args)
@@ -191,6 +192,7 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path: Path) -> None:
         assert len(result.stderr.strip().splitlines()) == 1, result.stderr
         assert result.stderr.startswith("convert: error:") and words in result.stderr
     assert not any((tmp_path / f"o{i}").exists() for i in range(1, 6))  # no partial bags
+    assert not (tmp_path / "nodir").exists()  # nothing created silently
 
 
 def test_truncated_ulog_converts_what_it_can_with_a_warning(tmp_path: Path) -> None:

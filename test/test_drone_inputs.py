@@ -105,6 +105,21 @@ def test_jitter_of_half_an_interval_stays_in_sequence() -> None:
     assert _angle_deg(res.quaternions[1:], q[1:]).max() < 0.5
 
 
+def test_stamp_jitter_of_half_an_interval_on_regular_samples() -> None:
+    """A driver stamping at arrival: the samples are taken every 10 ms but stamped ± 5 ms
+    off. Steps telescope (Σ Δt is exact), so the error does not accumulate: the estimate stays
+    within the 100 Hz stream's own accuracy plus ω · 5 ms (0.15° during the turn)."""
+    (q, g, a), t = _yaw_turn(100.0)  # truth at the regular sampling times
+    rng = np.random.default_rng(4)
+    stamped = t + rng.uniform(-0.5, 0.5, len(t)) / 100.0
+    res = estimate_batch(stamped, g, a, P0)
+    assert set(res.outcomes[1:]) == {Outcome.USED}
+    clean = _angle_deg(estimate_batch(t, g, a, P0).quaternions[1:], q[1:]).max()
+    jittered = _angle_deg(res.quaternions[1:], q[1:]).max()
+    print(f"max error: regular stamps {clean:.3f}°, ±50 % stamp jitter {jittered:.3f}°")
+    assert jittered < clean + 0.2
+
+
 def test_rate_switching_costs_at_most_one_sample_per_switch() -> None:
     """100 Hz ↔ 1 kHz every second: within the accuracy of the 100 Hz stream."""
     stamps, t_now, fast = [], 1.0, False

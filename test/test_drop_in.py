@@ -62,6 +62,21 @@ def test_unused_parameters_are_warned_about_once_by_name(rig: Rig) -> None:
     rig.check_outputs()
 
 
+def test_the_installed_params_file_starts_without_warnings(rclpy_context, capfd) -> None:
+    """config/attitude_estimator.yaml (the launch file's default: every parameter with its
+    default) warns about nothing; a fixed_frame of one's own without publish_tf does, once."""
+    config = ROOT / "config" / "attitude_estimator.yaml"
+    node = AttitudeEstimatorNode(namespace="/quiet",
+                                 cli_args=["--ros-args", "--params-file", str(config)])
+    node.destroy_node()
+    assert "WARN" not in capfd.readouterr().err
+    node = AttitudeEstimatorNode(namespace="/tf_unused",
+                                 parameter_overrides=[Parameter("fixed_frame", value="map")])
+    node.destroy_node()
+    err = capfd.readouterr().err
+    assert err.count("parameter fixed_frame is not used") == 1, err
+
+
 def test_publish_imu_false_creates_no_imu_data(harness_factory) -> None:
     h = harness_factory([Parameter("publish_imu", value=False)])
     h.send(still(T0_NS, 0.2))

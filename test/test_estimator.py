@@ -106,7 +106,8 @@ def test_synthetic_covariance_consistency_and_bias() -> None:
     """Parameters matching the simulated sensor ⇒ NEES near 2 and the bias is found in motion."""
     t, g, a, q_true = _synthetic_motion(seed=1)
     p = EstimatorParameters(gyro_latency=0.0, gyro_noise_density=0.002,
-                            gravity_direction_noise=0.05 / G, gyro_bias_initial_sigma=0.02)
+                            gravity_direction_noise=0.05 / G, gyro_bias_initial_sigma=0.02,
+                            gyro_rotation_noise=0.0)  # the simulated gyro has no scale error
     res = estimate_batch(t, g, a, p)
     later = t > 5.0
     nees = _inclination_nees(res.quaternions, res.covariances, q_true, later)
@@ -412,6 +413,23 @@ def test_ned_output_is_enu_rotated() -> None:
         est.update(t[k], *g[k], *a[k])
     np.testing.assert_allclose(est.quaternion, ned.quaternions[-1], atol=1e-15)
     np.testing.assert_allclose(est.covariance(), ned.covariances[-1], atol=1e-15)
+
+
+@pytest.mark.parametrize("world_frame", ["enu", "ned"])
+def test_yaw_offset_turns_the_output_about_the_world_z_axis_only(world_frame: str) -> None:
+    """yaw_offset ψ (imu_filter_madgwick's): q_out = R_z(ψ) ⊗ (the output without it) about
+    the output frame's own z, covariance turned alike; roll, pitch and the state unchanged."""
+    t, g, a, _ = _synthetic_motion(seed=6, duration=6.0)
+    psi = 0.7
+    plain = estimate_batch(t, g, a, EstimatorParameters(world_frame=world_frame))
+    turned = estimate_batch(t, g, a, EstimatorParameters(world_frame=world_frame,
+                                                         yaw_offset=psi))
+    rz = np.array([math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)])
+    np.testing.assert_allclose(turned.quaternions, quat.multiply(rz, plain.quaternions),
+                               atol=1e-12)
+    rm = quat.to_matrix(rz)
+    np.testing.assert_allclose(turned.covariances, rm @ plain.covariances @ rm.T, atol=1e-15)
+    np.testing.assert_array_equal(turned.gyro_biases, plain.gyro_biases)  # state not turned
 
 
 # --------------------------------------------------------------------------- PX4 flight logs

@@ -109,18 +109,72 @@ def test_cli_plots_are_real_images(full_run: dict) -> None:
 
 
 def test_cli_rmse_equals_metrics_of_estimate_batch(full_run: dict) -> None:
+    """The trial has a magnetometer (BROAD's imu_mag): evaluate feeds it to estimate_batch."""
     from attitude_estimator.core.batch import estimate_batch
     from attitude_estimator.core.parameters import EstimatorParameters
 
     (rec,) = loaders.load(TRIAL)
-    batch = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters())
-    direct = metrics.evaluate_trial(batch.quaternions, rec)
+    assert rec.mag is not None and rec.mag_stamps_ns is None
+    batch = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters(),
+                           rec.stamps, rec.mag)
+    direct = metrics.evaluate_trial(batch.quaternions, rec, heading=True)
     entry = full_run["json"]["trials"][TRIAL.stem]
     assert entry["inclination_rmse_deg"] == pytest.approx(direct.inclination_rmse_deg, abs=1e-9)
+    assert entry["heading_rmse_deg"] == pytest.approx(direct.heading_rmse_deg, abs=1e-9)
+    assert entry["total_rmse_deg"] == pytest.approx(direct.total_rmse_deg, abs=1e-9)
     assert entry["scored_samples"] == direct.scored_samples
     values = np.loadtxt(full_run["out"] / "est" / f"{TRIAL.stem}.csv", delimiter=",",
                         skiprows=1)
     np.testing.assert_allclose(values[:, 1:], batch.quaternions, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def clip_mag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The clip of :func:`clip` from a magnetic-disturbance trial, with its magnetometer."""
+    path = tmp_path_factory.mktemp("clip_mag") / "clip_32.hdf5"
+    source = DATASETS / "broad" / "32_disturbed_attached_magnet_1cm.hdf5"
+    with h5py.File(source, "r") as src, h5py.File(path, "w") as dst:
+        for name in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement"):
+            dst[name] = src[name][8000:20000]
+        dst.attrs["sampling_rate"] = src.attrs["sampling_rate"]
+    return path
+
+
+def test_9d_columns_with_a_magnetometer_and_none_with_use_mag_false(clip_mag: Path,
+                                                                    tmp_path: Path) -> None:
+    pytest.importorskip("vqf")
+    runs = {}
+    for label, extra in {"9d": [], "6d": ["--param", "use_mag=false"]}.items():
+        result = run_cli(clip_mag, "--compare", "vqf,madgwick", "--json",
+                         tmp_path / f"{label}.json", *extra)
+        assert result.returncode == 0, result.stderr
+        header = next(line for line in result.stdout.splitlines() if line.startswith("trial"))
+        runs[label] = (header, json.loads((tmp_path / f"{label}.json").read_text()),
+                       result.stdout)
+    header, document, stdout = runs["9d"]
+    entry = document["trials"]["clip_32"]
+    assert header.split()[2:] == ["ours", "vqf", "madgwick", "hdg", "ours", "hdg", "vqf",
+                                  "tot", "ours", "tot", "vqf", "lag[ms]"]
+    assert entry["mag_used"] is True
+    for scores in (entry, entry["peers"]["vqf"]):
+        assert 0.0 < scores["heading_rmse_deg"] <= scores["total_rmse_deg"] < 30.0
+    assert "heading_rmse_deg" not in entry["peers"]["madgwick"]  # stays 6D
+    assert document["mean_heading_rmse_deg"] == entry["heading_rmse_deg"]
+    assert document["mean_total_rmse_deg"] == entry["total_rmse_deg"]
+    assert document["peers_mean_heading_rmse_deg"] == {
+        "vqf": entry["peers"]["vqf"]["heading_rmse_deg"]}
+    assert document["peer_treatment"]["magnetometer"] == ["vqf"]
+    assert f"{entry['heading_rmse_deg']:.3f}" in stdout and "vqf 9D" in stdout
+    header, document, stdout = runs["6d"]
+    entry = document["trials"]["clip_32"]
+    assert header.split()[2:] == ["ours", "vqf", "madgwick", "lag[ms]"]
+    assert entry["mag_used"] is False and "heading_rmse_deg" not in entry
+    assert "heading_rmse_deg" not in entry["peers"]["vqf"]
+    assert not any(key.startswith(("mean_heading", "peers_mean_heading")) for key in document)
+    assert "magnetometer" not in document["peer_treatment"] and "9D" not in stdout
+    # the magnetometer changes the heading only, never the 6D evaluation's inclination path
+    assert entry["peers"]["vqf"]["inclination_rmse_deg"] == pytest.approx(
+        runs["9d"][1]["trials"]["clip_32"]["peers"]["vqf"]["inclination_rmse_deg"], abs=1e-9)
 
 
 def test_param_override_changes_result(clip: Path, tmp_path: Path) -> None:
@@ -247,7 +301,7 @@ def test_jobs_give_exactly_the_serial_result(clip: Path, tmp_path: Path) -> None
     for jobs in ("1", "2"):
         out = tmp_path / f"jobs{jobs}"
         out.mkdir()
-        result = run_cli(*inputs, "--jobs", jobs, "--compare", "madgwick", "--json",
+        result = run_cli(*inputs, "--jobs", jobs, "--compare", "vqf,madgwick", "--json",
                          out / "r.json", "--estimates", out)
         assert result.returncode == 0, result.stderr
         table = [line for line in result.stdout.splitlines() if "throughput" not in line]
@@ -257,6 +311,8 @@ def test_jobs_give_exactly_the_serial_result(clip: Path, tmp_path: Path) -> None
     assert list(runs["1"][1]["trials"]) == ["clip_02", "px4_sample_log_small",
                                             "sample_appended_multiple", "px4_sample_log_small_2"]
     assert runs["2"] == runs["1"]
+    assert runs["1"][1]["trials"]["px4_sample_log_small"]["mag_used"] is True  # 9D, with VQF
+    assert "heading_rmse_deg" in runs["1"][1]["trials"]["px4_sample_log_small"]["peers"]["vqf"]
 
 
 def test_decimate_evaluates_every_kth_sample(clip: Path, tmp_path: Path) -> None:
@@ -302,8 +358,10 @@ def test_lag_removed_for_estimates_only(tmp_path: Path) -> None:
     assert broad["reference_lag_ms"] < -1.0 and broad["reference_lag_removed_ms"] == 0.0
     assert broad["inclination_rmse_deg"] == docs["off"][TRIAL.stem]["inclination_rmse_deg"]
     from attitude_estimator.core.batch import estimate_batch
+    from attitude_estimator.evaluation.trial import magnetometer_input
 
-    estimate = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters()).quaternions
+    estimate = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters(),
+                              *magnetometer_input(rec, EstimatorParameters())).quaternions
     shifted = metrics.evaluate_trial(estimate, shift_reference(rec, lag.seconds))
     assert px4["roll_rms_deg"] == pytest.approx(shifted.roll_rms_deg, abs=1e-12)
     assert docs["off"]["sample_appended_multiple"]["reference_lag_removed_ms"] == 0.0

@@ -141,11 +141,15 @@ def run_stream(h: Harness, loop: FastLoop, seconds: float, rate_hz: float) -> fl
 
 
 @pytest.mark.parametrize(("interval", "at_least", "at_most"), [(0.0, 1.0, 4.0),
+                                                               (0.0005, 1.0, 4.0),
+                                                               (0.002, 1.5, math.inf),
                                                                (0.02, 10.0, math.inf)])
 def test_min_wake_interval_batches_messages(harness_factory, interval: float,
                                             at_least: float, at_most: float) -> None:
     """At 1 kHz, min_wake_interval 0.02 s → each wake-up takes ≥ 10 messages on average (20
-    expected); 0 → about one per wake-up (≤ 4 allows for a loaded machine)."""
+    expected); 0 → about one per wake-up (≤ 4 allows for a loaded machine), and so does
+    0.5 ms: a stream slower than 1 / min_wake_interval is served on arrival, not batched;
+    the default 2 ms takes them in pairs (≥ 1.5 allows for lost sleeps)."""
     h = harness_factory([Parameter("min_wake_interval", value=interval)],
                         add_node_to_executor=False)
     loop, executor = fast_loop(h)

@@ -14,6 +14,7 @@ import math
 import signal
 import struct
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -125,6 +126,30 @@ def test_two_imus_on_one_topic_lock_onto_the_first(rig: Rig) -> None:
     stream_until(rig, OK, clock_a)  # the second IMU is gone: OK again after the window
 
 
+def test_two_drivers_with_one_frame_id_on_different_clocks_are_an_error(rig: Rig) -> None:
+    """Two drivers publish the same IMU (same frame_id) on clocks 5 s apart: the stamp gate
+    keeps the stream it has, the other's samples are dropped as stamp outliers, the filter is
+    not re-initialised again and again, and /diagnostics say ERROR naming the cause."""
+    rig.start_node("degradation_window:=2.0")
+    clock_a = Clock()
+    rig.stream(1.0, stamp_ns=clock_a)
+    rig.wait_diagnostics(lambda v: int(v["received"]) > 0)
+    values = rig.input_values()
+    resets, gaps = int(values["time resets (backward jump)"]), int(values["re-initialised "
+                                                                          "after gap"])
+    second = second_publisher(rig)
+    clock_b = Clock(5 * 1_000_000_000)
+    interleave(rig, 3.0, [(rig.publisher, lambda k: rig.templates.next(clock_a())),
+                          (second, lambda k: rig.templates.next(clock_b()))])
+    status = wait_level(rig, ERROR, "same frame_id")
+    values = {kv.key: kv.value for kv in status.values}
+    print(f"two clocks: {status.message!r}")
+    assert int(values["stamp outliers (held, then dropped)"]) >= 0.5 * 3.0 * RATE_HZ
+    assert int(values["time resets (backward jump)"]) - resets <= 2
+    assert int(values["re-initialised after gap"]) - gaps <= 2
+    rig.check_outputs()
+
+
 def test_expected_frame_id_selects_the_source(rig: Rig) -> None:
     """With expected_frame_id, only that IMU is used even if another one comes first."""
     b_frame = rig.frame_id + "_b"
@@ -208,6 +233,20 @@ def test_signal_during_start_up_exits_0_without_traceback(tmp_path: Path, delay:
     assert "estimating attitude" not in text, "the node was already up: not during start-up"
     assert code == 0, text
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+
+
+def test_signal_before_main_runs_exits_0_without_traceback() -> None:
+    """SIGINT after the console script's module loaded, before ``main`` (deterministic: the
+    process signals itself there): exit 0, no KeyboardInterrupt traceback."""
+    code = ("import os, signal, sys\n"
+            "sys.argv[0] = 'attitude_estimator'\n"
+            "import attitude_estimator.ros.run as run\n"
+            "os.kill(os.getpid(), signal.SIGINT)\n"
+            "sys.exit(run.main(['attitude_estimator']))\n")
+    result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr and "estimating attitude" not in result.stderr
 
 
 # ------------------------------------------------------------------------ parameters

@@ -58,6 +58,19 @@ def _up(q) -> np.ndarray:
     return quat.rotate(quat.conjugate(np.asarray(q)), np.array([0.0, 0.0, 1.0]))
 
 
+def _judged(est: AttitudeEstimator, stamp: float, m) -> MagOutcome:
+    """One magnetometer sample's outcome: queued, then judged when the next IMU sample (level,
+    still) passes ``stamp + mag_hold`` — against the state as it was before that sample."""
+    before = dict(est.mag_counts)
+    outcome = est.update_magnetometer(stamp, *m)
+    if outcome is not MagOutcome.QUEUED:
+        return outcome
+    est.update(max(est.stamp + 1.0 / RATE, stamp + est.params.mag_hold + 1e-4),
+               0.0, 0.0, 0.0, 0.0, 0.0, G)
+    (decided,) = [k for k, n in est.mag_counts.items() if n != before[k]]
+    return MagOutcome(decided)
+
+
 def _still(est: AttitudeEstimator, yaw: float, seconds: float, field=None, start: float = 0.0,
            mag_every: int = 8, seed: int = 0) -> float:
     """Level and still at ENU yaw ``yaw`` (rad): noisy IMU at RATE, magnetometer (the field
@@ -422,24 +435,26 @@ def test_matching_takes_the_orientation_to_the_sample_stamp() -> None:
     qm = _spin_truth(tm, rate)
     r = estimate_batch(t, rate(t), quat.rotate(quat.conjugate(q), np.array([0.0, 0.0, G])),
                        P0, tm, _field_in_sensor(qm))
-    assert set(r.mag_outcomes[50:]) == {MagOutcome.USED}
+    assert set(r.mag_outcomes[50:-1]) == {MagOutcome.USED}
+    assert r.mag_outcomes[-1] is MagOutcome.QUEUED  # the IMU stream ended before its hold
     assert _wrapped_deg(_yaws(r.quaternions[-300:]) - _yaws(q[-300:])).max() < 0.3
 
 
 def test_stale_and_ahead_samples_and_the_window_follows_the_imu_rate() -> None:
     est = AttitudeEstimator()
-    t = _still(est, 0.0, 2.0)
+    _still(est, 0.0, 2.0)
     m = quat.rotate(quat.IDENTITY, FIELD)
-    assert est.update_magnetometer(t - 0.019, *m) is MagOutcome.USED
-    assert est.update_magnetometer(t - 0.021, *m) is MagOutcome.STALE
-    assert est.update_magnetometer(t + 0.021, *m) is MagOutcome.AHEAD
+    assert _judged(est, est.stamp - 0.019, m) is MagOutcome.USED
+    assert _judged(est, est.stamp - 0.021, m) is MagOutcome.STALE
+    assert _judged(est, est.stamp + 0.021, m) is MagOutcome.AHEAD
     # a 10 Hz IMU: once its interval is seen, samples up to one interval ahead are matched
     slow = AttitudeEstimator()
     for k in range(1, 60):
         slow.update(k * 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, G)
         for j in range(1, 5):
-            outcome = slow.update_magnetometer(k * 0.1 + 0.02 * j, *m)
-            assert k < 2 or outcome in (MagOutcome.USED, MagOutcome.LEARNING)
+            slow.update_magnetometer(k * 0.1 + 0.02 * j, *m)
+    assert slow.mag_counts["mag_stale"] == 0
+    assert slow.mag_counts["mag_ahead"] <= 4  # only before the first interval was seen
     assert slow.magnetometer_status().state is MagState.USED
     assert _yaw_error_deg(slow.quaternion, 0.0) < 1.0
 
@@ -490,23 +505,45 @@ def test_batch_interleaves_by_stamp_imu_first_on_equal_stamps() -> None:
     r = estimate_batch(t, gyro, accel, P0, tm, mm)
     est = AttitudeEstimator(P0)
     j = 0
-    fed = []
     for k in range(len(t)):  # the documented order, by hand
         while j < len(tm) and tm[j] < t[k]:
-            fed.append(est.update_magnetometer(tm[j], *mm[j]))
+            assert est.update_magnetometer(tm[j], *mm[j]) is MagOutcome.QUEUED
             j += 1
         est.update(t[k], *gyro[k], *accel[k])
         assert np.array_equal(r.quaternions[k], est.quaternion)
-    fed += [est.update_magnetometer(tm[i], *mm[i]) for i in range(j, len(tm))]
-    assert r.mag_outcomes == fed
+    assert r.mag_outcomes.count(MagOutcome.USED) == est.mag_counts["mag_used"] > 0
+    assert len(r.mag_outcomes) == len(tm)
+
+
+def test_arrival_order_within_mag_hold_changes_nothing() -> None:
+    """Live == offline with two subscriptions: the same samples handed over early (before the
+    IMU samples stamped like them) or up to mag_hold late give bit for bit the same estimate,
+    because a sample is matched where its stamp puts it, not where it arrives."""
+    t, q, gyro, accel = _tumble(3.0, seed=7)
+    m = _field_in_sensor(q)
+    tm, mm = t[::2], m[::2]  # a 200 Hz magnetometer stamped like every second IMU sample
+    reference = estimate_batch(t, gyro, accel, P0, tm, mm).quaternions
+    hold = P0.mag_hold
+    for lateness in (-0.004, 0.0, 0.5 * hold, 0.9 * hold):  # s after its own stamp
+        est = AttitudeEstimator(P0)
+        arrival = tm + lateness
+        j = 0
+        out = []
+        for k in range(len(t)):
+            while j < len(tm) and arrival[j] <= t[k]:  # handed over once "received"
+                est.update_magnetometer(tm[j], *mm[j])
+                j += 1
+            est.update(t[k], *gyro[k], *accel[k])
+            out.append(est.quaternion)
+        assert np.array_equal(np.array(out), reference), lateness
 
 
 # ------------------------------------------------------------------------ checks, status
 def test_rejections_with_reasons() -> None:
-    est = AttitudeEstimator()
-    assert est.update_magnetometer(1.0, 1e-5, 2e-5, -4e-5) is MagOutcome.NO_ESTIMATE
-    t = _still(est, 0.0, 1.0)
     ok = (1e-5, 2e-5, -4e-5)
+    est = AttitudeEstimator()
+    assert _judged(est, 0.001, ok) is MagOutcome.NO_ESTIMATE
+    t = _still(est, 0.0, 1.0, start=est.stamp)
     assert est.update_magnetometer(t, math.nan, 0.0, 1e-5) is MagOutcome.NON_FINITE
     assert est.update_magnetometer(math.inf, *ok) is MagOutcome.NON_FINITE
     assert est.update_magnetometer(t, 0.0, 0.0, 0.0) is MagOutcome.ZERO
@@ -514,8 +551,9 @@ def test_rejections_with_reasons() -> None:
     assert est.update_magnetometer(-t, *ok) is MagOutcome.INVALID_STAMP
     assert est.update_magnetometer(t, 20.0, 17.0, -46.0) is MagOutcome.RANGE  # µT as T
     assert est.update_magnetometer(t, 1e-7, 0.0, 0.0) is MagOutcome.RANGE
-    assert est.update_magnetometer(t - 0.5, *ok) is MagOutcome.STALE
-    assert est.update_magnetometer(t + 0.5, *ok) is MagOutcome.AHEAD
+    assert _judged(est, est.stamp - 0.5, ok) is MagOutcome.STALE
+    assert _judged(est, est.stamp + 0.5, ok) is MagOutcome.AHEAD
+    assert est.update_magnetometer(est.stamp, *ok) is MagOutcome.QUEUED  # judged later
     for reason in MAG_CORE_OUTCOMES:
         if reason not in (MagOutcome.USED, MagOutcome.DISTURBED, MagOutcome.DISABLED):
             assert est.mag_counts[reason.value] >= 1, reason
@@ -569,9 +607,11 @@ def test_garbage_magnetometer_never_breaks_the_estimate() -> None:
         if k % 3 == 0:
             m = rng.choice(values, 3) if rng.random() < 0.5 else rng.normal(0.0, 40e-6, 3)
             st = t + rng.choice([0.0, -0.001, 0.002, -0.5, 3.0, -1e9])
-            outcomes.add(est.update_magnetometer(float(st), *map(float, m)))
+            est.update_magnetometer(float(st), *map(float, m))
         q = np.asarray(est.quaternion)
         assert np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-9
         assert np.all(np.isfinite(est.covariance()))
+    outcomes = {MagOutcome(k) for k, n in est.mag_counts.items() if n}
+    assert sum(est.mag_counts.values()) + len(est._mag_queue) == len(range(0, 4000, 3))
     assert {MagOutcome.NON_FINITE, MagOutcome.RANGE, MagOutcome.STALE} <= outcomes
     assert outcomes & {MagOutcome.USED, MagOutcome.LEARNING, MagOutcome.DISTURBED}

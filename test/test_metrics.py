@@ -1,4 +1,5 @@
-"""Metrics against hand-computed cases (inclination error, RMS, roll/pitch differences)."""
+"""Metrics against hand-computed cases (inclination, heading and total error — BROAD's
+broad_utils definitions —, RMS, roll/pitch differences)."""
 
 from __future__ import annotations
 
@@ -143,3 +144,53 @@ def test_roll_pitch_reported_for_estimate_references(kind: str, has_roll_pitch: 
     estimate = quat.multiply(world_rotation([1, 0, 0], 0.01, 30), reference)
     scores = metrics.evaluate_trial(estimate, recording(reference, kind=kind))
     assert (scores.roll_rms_deg is not None) == has_roll_pitch
+
+
+# --- 9D: BROAD's heading and total error (broad_utils.calculateHeadingError / TotalError) ---
+
+
+@pytest.mark.parametrize("heading", [0.1, -0.7, 2.5])
+@pytest.mark.parametrize("tilt", [0.0, 0.3, 1.2])
+def test_heading_and_total_of_a_known_world_error(heading: float, tilt: float) -> None:
+    # e = q_z(α) ⊗ q_x(β): e_w = cos(α/2)cos(β/2), e_z = sin(α/2)cos(β/2), so
+    # heading 2·arctan(|e_z/e_w|) = |α|, inclination β, total 2·arccos(cos(α/2)cos(β/2)).
+    reference = random_orientations(40)
+    offset = quat.multiply(world_rotation([0, 0, 1], heading, 40),
+                           world_rotation([1, 0, 0], tilt, 40))
+    estimate = quat.multiply(offset, reference)
+    np.testing.assert_allclose(metrics.heading_error(estimate, reference), abs(heading),
+                               atol=1e-9)
+    np.testing.assert_allclose(metrics.inclination_error(estimate, reference), tilt, atol=1e-7)
+    total = 2.0 * math.acos(math.cos(heading / 2) * math.cos(tilt / 2))
+    np.testing.assert_allclose(metrics.total_error(estimate, reference), total, atol=1e-7)
+    np.testing.assert_allclose(metrics.heading_error(-estimate, reference), abs(heading),
+                               atol=1e-9)  # the sign of a quaternion does not matter
+
+
+def test_constant_heading_offset_counts_in_full() -> None:
+    """broad_utils aligns no heading frame for 9D: a constant 30° offset of the whole estimate
+    is a 30° heading and total RMSE (an alignment, e.g. removing the mean heading error,
+    would give 0), and no inclination error."""
+    reference = random_orientations(60)
+    estimate = quat.multiply(world_rotation([0, 0, 1], math.radians(30.0), 60), reference)
+    scores = metrics.evaluate_trial(estimate, recording(reference), heading=True)
+    assert scores.heading_rmse_deg == pytest.approx(30.0, abs=1e-9)
+    assert scores.total_rmse_deg == pytest.approx(30.0, abs=1e-9)
+    assert scores.inclination_rmse_deg == pytest.approx(0.0, abs=1e-5)
+    plain = metrics.evaluate_trial(estimate, recording(reference))  # 6D: not scored
+    assert plain.heading_rmse_deg is None and "heading_rmse_deg" not in plain.as_dict()
+
+
+def test_heading_rmse_over_motion_phases_nan_rows_and_half_turn() -> None:
+    n = 8
+    reference = np.tile(quat.IDENTITY, (n, 1))
+    angles = np.array([90.0, 10.0, 20.0, -10.0, 20.0, 90.0, 180.0, 0.0])
+    estimate = quat.from_axis_angle(np.tile([0.0, 0.0, 1.0], (n, 1)), np.radians(angles))
+    estimate[7] = np.nan
+    movement = np.array([0, 1, 1, 1, 1, 0, 0, 1], dtype=bool)
+    scores = metrics.evaluate_trial(estimate, recording(reference, movement), heading=True)
+    # |10|, 20, |−10|, 20 over the motion phase (90° outside it, NaN row 7 left out)
+    assert scores.heading_rmse_deg == pytest.approx(math.sqrt((100 + 400 + 100 + 400) / 4))
+    assert scores.total_rmse_deg == pytest.approx(scores.heading_rmse_deg)
+    error = np.degrees(metrics.heading_error(estimate, reference))
+    assert error[6] == pytest.approx(180.0) and np.isnan(error[7])  # e_w = 0: arctan(∞)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -368,14 +368,16 @@ def test_publish_imu_carries_the_filter_orientation(harness_factory, world_frame
                                                     frame_id: str, stddev: float,
                                                     yaw_offset: float) -> None:
     """imu/data (on by default) = the input with the published orientation (an offline
-    estimator fed the same samples, rotated by yaw_offset, compared exactly) and the
+    estimator fed the same samples and parameters, compared exactly; yaw_offset turns it by
+    R_z(yaw_offset)) and the
     estimator's covariance (+ orientation_stddev² on the diagonal), evaluated every
     COVARIANCE_REFRESH s of stamps; rates, accelerations and their covariances unchanged."""
     h = harness_factory([Parameter("world_frame", value=world_frame),
                          Parameter("frame_id", value=frame_id),
                          Parameter("orientation_stddev", value=stddev),
                          Parameter("yaw_offset", value=yaw_offset)])
-    offline = AttitudeEstimator(h.node.estimator_parameters)
+    offline = AttitudeEstimator(h.node.estimator_parameters)  # yaw_offset is the core's too
+    unturned = AttitudeEstimator(replace(h.node.estimator_parameters, yaw_offset=0.0))
     level = still(T0_NS, 0.2)
     stream = level + roll_rotation(next_ns(level), 0.5, 0.5)
     h.send(stream)
@@ -384,11 +386,12 @@ def test_publish_imu_carries_the_filter_orientation(harness_factory, world_frame
     evaluated_at, expected = -math.inf, None
     for k, (imu, att, s) in enumerate(zip(h.imus, h.attitudes, stream, strict=True)):
         assert offline_update(offline, s)
+        assert offline_update(unturned, s)
         assert stamp_ns(imu) == stamp_ns(att) == s.stamp_ns
-        orientation = yaw_rotated(quaternion_to_ros(offline.quaternion), yaw_offset)
         assert xyzw(imu.orientation) == xyzw(att.quaternion)
-        assert xyzw(att.quaternion) == (pytest.approx(orientation, abs=1e-15) if yaw_offset
-                                        else orientation)
+        assert xyzw(att.quaternion) == quaternion_to_ros(offline.quaternion)
+        assert xyzw(att.quaternion) == pytest.approx(  # the offset: R_z(yaw_offset) ⊗ q
+            yaw_rotated(quaternion_to_ros(unturned.quaternion), yaw_offset), abs=1e-15)
         t = stamp_to_seconds(*nanoseconds_to_stamp(s.stamp_ns))
         if k == 0 or not evaluated_at <= t < evaluated_at + COVARIANCE_REFRESH:
             evaluated_at = t

@@ -322,3 +322,51 @@ def test_diagnostics_keep_coming_with_use_sim_time(run_estimator, when: str, clo
         assert wait_for_statuses(wall, 3 + sum(1 for t, _ in ours() if wall(t))), ours()[-3:]
     assert process.proc.poll() is None, process.stderr
     assert process.stop(signal.SIGINT) == 0, process.stderr
+
+
+def test_black_box_heading_from_imu_mag_and_no_wait_without_it(run_estimator) -> None:
+    """Issue 12's black-box target, the console script with its defaults (use_mag on):
+    with no imu/mag publisher on the graph, the first /attitude comes within 1 s of the first
+    IMU message (the node never waits for a magnetometer); then, level and still, a field for a
+    heading of 30° on imu/mag (100 Hz beside the 200 Hz IMU) brings /attitude's yaw within 2°
+    of 30° after 5 s."""
+    from sensor_msgs.msg import MagneticField
+    from test_drop_in import magnetic_field
+
+    namespace = f"/mag{next(_counter)}"
+    process, peer = run_estimator(["--ros-args", "-r", f"__ns:={namespace}"], namespace)
+    mag_topic = peer.node.resolve_topic_name("imu/mag")
+    assert peer.node.count_publishers(mag_topic) == 0
+    arrivals: list[float] = []
+    peer.node.create_subscription(QuaternionStamped, "attitude",
+                                  lambda _: arrivals.append(time.monotonic()),
+                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    first = grid(T0_NS, 1.0)
+    sent_at = time.monotonic()
+    peer.send_paced(first, 200)
+    assert peer.wait_for_stamp(first[-1].stamp_ns)
+    assert arrivals and arrivals[0] - sent_at < 1.0, arrivals[:1]
+
+    mag = peer.node.create_publisher(MagneticField, "imu/mag", QoSProfile(
+        depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
+        history=qos_profile_sensor_data.history))
+    assert spin_until(peer.executor, lambda: mag.get_subscription_count() >= 1, 30.0)
+    heading = math.radians(30.0)
+    still = grid(first[-1].stamp_ns + STEP_NS, 5.0)
+    period = 1.0 / 200
+    deadline = time.monotonic()
+    for k, s in enumerate(still):  # as a driver: the field at every 2nd IMU stamp
+        peer.publisher.publish(imu_message(s))
+        if k % 2 == 0:
+            mag.publish(magnetic_field(s.stamp_ns, heading))
+        deadline += period
+        while (left := deadline - time.monotonic()) > 0:
+            peer.executor.spin_once(timeout_sec=left)
+    assert peer.wait_for_stamp(still[-1].stamp_ns)
+    last = next(m for m in reversed(peer.attitudes) if stamp_ns(m) == still[-1].stamp_ns)
+    q = last.quaternion
+    roll, pitch, yaw = quat.to_euler((q.w, q.x, q.y, q.z))
+    print(f"yaw after 5 s of a 30° field: {math.degrees(yaw):.2f}°")
+    assert abs(math.degrees(yaw) - 30.0) < 2.0
+    assert max(abs(roll), abs(pitch)) < math.radians(0.5)  # the field never tilts
+    assert process.stop() == 0, process.stderr

@@ -128,3 +128,127 @@ def test_param_applies_to_every_filter(tmp_path: Path) -> None:
     for label in ("latency", "sampling"):
         assert scores[label][0] != pytest.approx(scores["default"][0], abs=1e-6)  # ours
         assert scores[label][1] != pytest.approx(scores["default"][1], abs=1e-6)  # vqf
+
+
+# --- 9D: VQF gets the magnetometer (fusion / madgwick stay 6D) -------------------------------
+
+FIELD = np.array([0.0, 20e-6, -40e-6])  # T, ENU world: north along y, dipping down
+
+
+def with_magnetometer(every: int = 1, offset_ns: int = 0, heading: float = 1.0):
+    """The synthetic tumbling recording turned by ``heading`` (rad) about the vertical, with a
+    magnetometer reading R(q)ᵀ FIELD: with the IMU (``every = 1``) or every ``every``-th
+    sample at its own stamps, ``offset_ns`` after the IMU's."""
+    import dataclasses
+
+    rec = synthetic_recording()
+    turn = np.tile(quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), heading), (len(rec), 1))
+    reference = quat.multiply(turn, rec.reference)  # accel and gyro are unchanged by it
+    mag = quat.rotate(quat.conjugate(reference), FIELD)
+    if every == 1:
+        return dataclasses.replace(rec, reference=reference, mag=mag)
+    ns = np.round(rec.stamps * 1e9).astype(np.int64)[::every] + offset_ns
+    return dataclasses.replace(rec, reference=reference, mag=mag[::every], mag_stamps_ns=ns)
+
+
+@pytest.mark.parametrize("every", [1, 4])
+def test_vqf_9d_gets_the_magnetometer(every: int) -> None:
+    pytest.importorskip("vqf")
+    from attitude_estimator.evaluation import metrics
+
+    rec = with_magnetometer(every, offset_ns=1_000_000 if every > 1 else 0)
+    six = peers.run_peer("vqf", rec, Treatment())
+    nine = peers.run_peer("vqf", rec, Treatment(), use_mag=True)
+    mask = rec.stamps > 3.0
+    heading_six = np.degrees(metrics.rms(metrics.heading_error(six, rec.reference), mask))
+    heading_nine = np.degrees(metrics.rms(metrics.heading_error(nine, rec.reference), mask))
+    assert heading_nine < 1.0 < 20.0 < heading_six  # 6D keeps its arbitrary heading zero
+    np.testing.assert_allclose(metrics.inclination_error(nine, rec.reference)[mask],
+                               metrics.inclination_error(six, rec.reference)[mask], atol=1e-9)
+    assert peers.runs_9d("vqf", rec, True) and not peers.runs_9d("fusion", rec, True)
+    np.testing.assert_array_equal(peers.run_peer("vqf", rec, Treatment(), use_mag=False), six)
+
+
+def test_vqf_9d_batch_is_the_per_sample_update_and_getquat9d() -> None:
+    """The zero rows of magnetometer_rows are what VQF's update(gyr, acc) does: the batch call
+    equals update(gyr, acc[, mag]) + getQuat9D() sample by sample."""
+    vqf = pytest.importorskip("vqf")
+    rec = with_magnetometer(every=4, offset_ns=1_000_000)
+    rows = peers.magnetometer_rows(rec.stamps, peers.mag_seconds(rec), rec.mag * 1e6)
+    assert np.count_nonzero(np.any(rows != 0.0, axis=1)) == len(rec.mag)
+    period = 1.0 / rec.rate_hz
+    filt = vqf.VQF(period, -1.0, 4 * period)
+    expected = np.empty((len(rec), 4))
+    for k in range(len(rec)):
+        gyr, acc = np.ascontiguousarray(rec.gyro[k]), np.ascontiguousarray(rec.accel[k])
+        if np.any(rows[k] != 0.0):
+            filt.update(gyr, acc, np.ascontiguousarray(rows[k]))
+        else:
+            filt.update(gyr, acc)
+        expected[k] = filt.getQuat9D()
+    np.testing.assert_array_equal(peers.run_peer("vqf", rec, Treatment(), use_mag=True),
+                                  expected)
+
+
+def test_magnetometer_rows_first_imu_sample_at_or_after_the_stamp() -> None:
+    t = np.array([0.0, 0.01, 0.02, 0.03, 0.04])
+    mag_t = np.array([-0.5, 0.02, 0.031, 0.032, 0.035, np.nan, 0.041])
+    mag = np.arange(21, dtype=float).reshape(7, 3) + 1.0
+    mag[4] = np.nan  # a non-finite field is dropped, not fed
+    rows = peers.magnetometer_rows(t, mag_t, mag)
+    np.testing.assert_array_equal(rows[0], mag[0])  # before the first sample: at the first
+    np.testing.assert_array_equal(rows[2], mag[1])  # equal stamp: that very sample
+    np.testing.assert_array_equal(rows[4], mag[3])  # 0.031 and 0.032 → 0.04: the latest
+    np.testing.assert_array_equal(rows[[1, 3]], np.zeros((2, 3)))  # 0.041: after the last
+    from attitude_estimator.core.batch import interleave
+
+    fed = interleave(t.tolist(), [0.005, 0.021, 0.039])  # interleave puts them before ...
+    assert fed == [0, 1, 1, 2, 3]  # ... samples 1, 3, 4: the ones magnetometer_rows uses
+    rows = peers.magnetometer_rows(t, np.array([0.005, 0.021, 0.039]), np.ones((3, 3)))
+    assert np.flatnonzero(rows[:, 0]).tolist() == [1, 3, 4]
+
+
+def test_treatment_applies_our_magnetometer_calibration(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
+    seen: dict = {}
+
+    def probe(gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray, period: float,
+              mag_period: float) -> peers.PeerOutput:
+        seen.update(mag=mag.copy(), mag_period=mag_period)
+        return np.tile(quat.IDENTITY, (len(gyro), 1)), None
+
+    monkeypatch.setitem(peers.MAG_PEERS, "vqf", probe)
+    rec = with_magnetometer(every=4)
+    rec.accel[8] = np.nan  # sample 8 is not fed: its magnetometer sample goes to sample 9
+    params = EstimatorParameters().replace(mag_bias_x=1e-6, declination=0.3, yaw_offset=0.1)
+    out = peers.run_peer("vqf", rec, Treatment.of(params), use_mag=True)
+    expected = (rec.mag - [1e-6, 0.0, 0.0]) * 1e6  # minus the hard-iron offset, in µT
+    np.testing.assert_allclose(seen["mag"][8], expected[2])  # fed row 8 = IMU sample 9
+    np.testing.assert_allclose(seen["mag"][4], expected[1])
+    assert seen["mag_period"] == pytest.approx(4 / rec.rate_hz)
+    turn = quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), 0.1 - 0.3)  # y → true north, ψ₀
+    np.testing.assert_allclose(out[20], turn, atol=1e-15)
+    text = Treatment.of(params).describe(["vqf", "fusion"], mag=True)
+    assert "vqf 9D" in text and "at or after its stamp" in text and "fusion 6D" in text
+    assert "9D" not in Treatment.of(params).describe(["vqf"])
+
+
+@pytest.mark.parametrize("frame", ["enu", "ned"])
+def test_yaw_offset_turns_a_9d_peer_as_it_turns_ours(monkeypatch: pytest.MonkeyPatch,
+                                                     frame: str) -> None:
+    """At level rest our heading starts at 0; a 9D peer at heading 0 at rest (sample 20;
+    magnetic north = true north, D = 0) must be scored with the same yaw_offset turn, in
+    either world frame."""
+    from attitude_estimator.core.batch import estimate_batch
+    from attitude_estimator.evaluation.trial import to_enu
+
+    monkeypatch.setitem(peers.MAG_PEERS, "vqf", lambda gyro, *_: (
+        np.tile(quat.IDENTITY, (len(gyro), 1)), None))
+    params = EstimatorParameters().replace(yaw_offset=0.4, world_frame=frame)
+    n = 400
+    ours = to_enu(estimate_batch(np.arange(n) / 200.0, np.zeros((n, 3)),
+                                 np.tile([0.0, 0.0, 9.81], (n, 1)), params).quaternions,
+                  frame)[-1]
+    peer = peers.run_peer("vqf", with_magnetometer(), Treatment.of(params), use_mag=True)[20]
+    assert abs(float(np.dot(ours, peer))) == pytest.approx(1.0, abs=1e-9)
+    assert abs(ours[0]) < 0.999  # turned: not the identity

@@ -217,6 +217,44 @@ def test_replay_cli_and_capture_in_subprocesses(live: Live, tmp_path: Path) -> N
     assert cli.returncode == 0 and cli.stdout.strip() == text
 
 
+def test_capture_records_the_inputs_into_a_bag_the_tools_read(rclpy_context: object,
+                                                              tmp_path: Path) -> None:
+    """`capture BAG --topics imu/data_raw imu/mag attitude` beside the running node: the bag
+    holds the IMU and magnetometer samples as sent and the estimate, and reads back as a
+    recording (the estimate as its reference) — what a drone engineer records in flight."""
+    bag = BAGS / "px4_sample_appended_multiple"
+    source = load_bag(bag)
+    out = tmp_path / "flight"
+    session = Live(use_mag=True)
+    capture = subprocess.Popen(
+        [sys.executable, "-m", "attitude_estimator.ros.capture", str(out), "--topics",
+         "imu/data_raw", "imu/mag", "attitude", "--timeout", "3", "--wait-timeout", "60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(lambda: session.node.attitude_publisher.get_subscription_count() >= 2)
+        player = session.player  # capture subscribes to the inputs once their publishers exist
+
+        def all_matched() -> bool:  # the node's and capture's readers on both inputs
+            inputs = [pub for pub in player.publishers
+                      if pub.topic_name in ("/imu/data_raw", "/imu/mag")]
+            return len(inputs) == 2 and all(p.get_subscription_count() >= 2 for p in inputs)
+
+        replay.play(bag, player, rate=REPLAY_RATE, delay=0.0, ready=all_matched)
+        assert wait_for(lambda: len(session.raw) >= len(source))
+        _, err = capture.communicate(timeout=90)  # ends 3 s after the last message
+        published = len(session.raw)
+    finally:
+        capture.kill()
+        session.close()
+    assert capture.returncode == 0, err
+    captured = load_bag(out, reference_topic="/attitude")
+    np.testing.assert_array_equal(captured.stamps_ns, source.stamps_ns)
+    np.testing.assert_array_equal(captured.gyro, source.gyro)
+    np.testing.assert_array_equal(captured.mag_stamps_ns, source.mag_stamps_ns)
+    np.testing.assert_array_equal(captured.mag, source.mag)
+    assert len(captured.reference_stamps_ns) == published
+
+
 def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -> None:
     cut = tmp_path / "cut"
     cut.mkdir()
@@ -250,6 +288,7 @@ def test_capture_cli_errors_are_one_line(tmp_path: Path) -> None:
          "not an estimates CSV"),
         ([str(bad_csv), "--summarise", str(tmp_path / "nobag")], "no such bag"),
         ([str(tmp_path / "x.csv"), "--topics", "odom"], "cannot capture odom"),
+        ([str(tmp_path / "x.csv"), "--topics", "imu/mag"], "into a bag"),
     ]
     for args, text in cases:
         result = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.capture", *args],
@@ -318,7 +357,8 @@ def test_replay_cli_shows_progress_on_a_terminal(rclpy_context: object, tmp_path
 def test_live_replay_with_the_magnetometer_equals_the_offline_batch(rclpy_context: object
                                                                     ) -> None:
     """With use_mag (the node's default) the node fuses the bag's /imu/mag as the offline
-    batch does when given the same magnetometer samples."""
+    batch does when given the same magnetometer samples: bit for bit, whichever of the two
+    subscriptions hands its message over first (:mod:`attitude_estimator.ros.mag_input`)."""
     from attitude_estimator.data.ros_convention import nanoseconds_to_stamp, stamp_to_seconds
 
     bag = BAGS / "px4_sample_appended_multiple"
@@ -335,11 +375,6 @@ def test_live_replay_with_the_magnetometer_equals_the_offline_batch(rclpy_contex
                                session.node.estimator_parameters)
         np.testing.assert_array_equal(ns, rec.stamps_ns)
         assert float(np.max(np.abs(offline.quaternions - six_d.quaternions))) > 1e-3  # used
-        difference = float(np.max(np.abs(q - offline.quaternions)))
-        print(f"live vs offline with the magnetometer: max |Δq| = {difference:.3g}")
-        # Not bit-identical yet (measured 5e-5: the node takes /imu/mag and /imu/data_raw from
-        # two subscriptions in arrival order, the batch interleaves by stamp); a real
-        # difference in how the magnetometer is used would be degrees.
-        assert difference <= 1e-3
+        np.testing.assert_array_equal(q, offline.quaternions)  # bit for bit (mag_input order)
     finally:
         session.close()

@@ -34,7 +34,8 @@ class BatchResult:
         outcomes: what happened to each sample.
         gyro_biases: (N, 3) estimated gyro bias after each sample, rad/s.
         mag_outcomes: what happened to each magnetometer sample, in input order (``None``
-            without magnetometer input).
+            without magnetometer input; ``QUEUED`` for one still waiting for the IMU stream
+            to pass ``stamp + mag_hold`` when the recording ended).
     """
 
     quaternions: NDArray[np.float64]
@@ -74,7 +75,8 @@ def estimate_batch(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
     previous estimate (NaN before the first accepted one). Optional magnetometer: ``mag_stamps``
     (M,) s and ``mag`` (M, 3) T, sensor frame, fed to
     :meth:`AttitudeEstimator.update_magnetometer` interleaved by stamp as :func:`interleave`
-    says (the rows stay one per IMU sample). Without it the run is the 6D one.
+    says (the estimator then holds each until the IMU stream passes ``stamp + mag_hold``, as
+    it does in the node; the rows stay one per IMU sample). Without it the run is the 6D one.
     """
     t = np.asarray(stamps, dtype=float).reshape(-1)
     g = np.asarray(gyro, dtype=float).reshape(-1, 3)
@@ -92,7 +94,7 @@ def estimate_batch(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
         if len(mt) != len(mf):
             raise ValueError(f"length mismatch: mag_stamps {len(mt)}, mag {len(mf)}")
         fed = interleave(t.tolist(), mt)
-        mag_outcomes = []
+        est.mag_log = []
         update_mag = est.update_magnetometer
     else:
         mt, mf, fed = [], [], [0] * n
@@ -114,7 +116,7 @@ def estimate_batch(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
                 t[start:stop].tolist(), g[start:stop].tolist(), a[start:stop].tolist(),
                 fed[start:stop], strict=True):
             while j < jn:
-                mag_outcomes.append(update_mag(mt[j], *mf[j]))
+                update_mag(mt[j], *mf[j])
                 j += 1
             outcomes.append(update(ti, gx, gy, gz, ax, ay, az))
             snap = snapshot()
@@ -129,8 +131,13 @@ def estimate_batch(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
         biases[start:stop] = bias
         cov[start:stop] = est.covariances_of(snaps)
     while j < len(mt):  # after the last IMU sample: they change no row, but get an outcome
-        mag_outcomes.append(update_mag(mt[j], *mf[j]))
+        update_mag(mt[j], *mf[j])
         j += 1
+    if mag is not None:  # in input order; samples still waiting for the IMU stay QUEUED
+        mag_outcomes = [MagOutcome.QUEUED] * len(mt)
+        for sequence, outcome in est.mag_log:
+            mag_outcomes[sequence] = outcome
+        est.mag_log = None
     frame = est.frame
     return BatchResult(frame.orientations(q), frame.covariance(cov), outcomes, biases,
                        mag_outcomes)

@@ -5,7 +5,15 @@ after every correction. Over an interval of ``T`` seconds in which the gyro was 
 the IMU rate, the closed-form transition and noise are
 
     F = [[I, −M], [0, I]],  M = Σ_k R(q_k) Δt_k,
-    Q = diag(σ_g² T I, σ_bw² T I)          (isotropic gyro noise is rotation invariant).
+    Q = diag(σ_g² T I + σ_s² θ diag(1, 1, 0), σ_bw² T I)   (isotropic gyro noise is rotation
+                                                            invariant),
+
+with ``θ = T √(Σ|ω_k|² / n)`` (rad) the angle turned in the interval (RMS rate of its ``n``
+samples): gyro scale-factor and misalignment errors ``σ_s`` (``gyro_rotation_noise``,
+rad/√rad) grow with the rotation, so the tilt is trusted less, and corrected harder, while
+turning fast than while translating with little rotation. They enter the tilt axes (world x,
+y) only: the heading's share is the 9D heading's own ``heading_rotation_noise``
+(:mod:`.heading`), so the two are not counted twice.
 
 ``M`` comes from the :class:`~.interval.TransitionSums` ``T`` and ``S_ij = Σ q_i q_j Δt`` that
 the estimator keeps per sample (for a unit quaternion ``R(q)`` is linear in the products
@@ -46,7 +54,7 @@ from filterpy.kalman import update as kalman_update
 from numpy.typing import NDArray
 
 from attitude_estimator.core.interval import MotionSums, TransitionSums
-from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.core.parameters import EstimatorParameters, low_pass_constants
 from attitude_estimator.core.rest import RestDetector
 
 
@@ -93,6 +101,8 @@ class GravityEkf:
         """Derived noise constants from ``self.params``."""
         self._qg = self.params.gyro_noise_density ** 2
         self._qb = self.params.gyro_bias_random_walk ** 2
+        self._qs = self.params.gyro_rotation_noise ** 2
+        self._stage_tau, self._kappa = low_pass_constants(self.params)
 
     def set_parameters(self, params: EstimatorParameters) -> None:
         """Use ``params`` from the next correction on (state and covariance kept)."""
@@ -126,13 +136,17 @@ class GravityEkf:
         self._time = 0.0
 
     # ------------------------------------------------------------------ propagation
-    def _transition(self, sums: TransitionSums) -> tuple[NDArray, NDArray, NDArray]:
-        """``F``, ``Q`` and ``M`` of one interval (see module docstring)."""
+    def _transition(self, sums: TransitionSums, turned: float = 0.0
+                    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``F``, ``Q`` and ``M`` of one interval that turned by ``turned`` rad (see module
+        docstring)."""
         T = sums.span
         F = np.eye(6)
         M = transition_matrix(sums)
         F[:3, 3:] = -M
-        Q = np.diag([self._qg * T] * 3 + [self._qb * T] * 3)
+        qg = self._qg * T
+        qt = qg + self._qs * turned  # tilt only: the heading has its own (core/heading.py)
+        Q = np.diag([qt, qt, qg] + [self._qb * T] * 3)
         return F, Q, M
 
     def propagate(self, sums: TransitionSums) -> None:
@@ -197,7 +211,9 @@ class GravityEkf:
         T = sums.span
         self._time += T
         kf = self._kf
-        F, Q, M = self._transition(sums)
+        # angle turned ≈ T × RMS rate of the interval's samples
+        turned = T * math.sqrt(motion.gyro_square / motion.count) if motion.count else 0.0
+        F, Q, M = self._transition(sums, turned)
         kf.x = self._zero_x.copy()
         kf.P = self.P
         kf.F = F
@@ -208,12 +224,17 @@ class GravityEkf:
         # δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb, so LP_i ≈ δθ + Λ_i δb with Λ_i = S − LP_i[S];
         # recursively (correction rate): Λ1 ← (1−k)(Λ1 + M), Λ2 ← (1−k)(Λ2 + M) + k Λ1.
         self._n_corr += 1
-        k = min(1.0, 2.0 * T / p.accel_lowpass_tau) if p.accel_lowpass_tau > 0 else 1.0
+        # With the feedback κ of the low-pass (.interval.low_pass_step), S ← S + M, then
+        # Λ1 ← Λ1 − k (Λ2 − κ (Λ2 − Λ1)), Λ2 ← Λ2 − k (Λ2 − Λ1) (κ = 1: the two-stage form).
+        stage_tau, kappa = self._stage_tau, self._kappa
+        k = min(1.0, T / stage_tau) if stage_tau > 0 else 1.0
         averaging = self._time <= p.init_time and 1.0 / self._n_corr > k
         if averaging:
             k = 1.0 / self._n_corr
-        lag1 = self._lag1 = (1.0 - k) * (self._lag1 + M)
-        lag2 = self._lag2 = lag1.copy() if averaging else (1.0 - k) * (self._lag2 + M) + k * lag1
+        lag1 = self._lag1 + M
+        lag2 = self._lag2 + M
+        lag1 = self._lag1 = lag1 - k * (lag2 - kappa * (lag2 - lag1))
+        lag2 = self._lag2 = lag1.copy() if averaging else lag2 - k * (lag2 - lag1)
         rest_rate = self.rest.update(T, motion)
         # ---- gravity direction (skipped when the interval's mean specific force is far from g;
         # the vector mean lets vibration average out)

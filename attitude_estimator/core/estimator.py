@@ -15,8 +15,9 @@ State and conventions
 Gravity measurement (VQF's almost-inertial low-pass)
 ----------------------------------------------------
 Each accelerometer sample is rotated into the world frame with the current gyro-propagated
-orientation and low-pass filtered there (two cascaded first-order stages, time constant
-``accel_lowpass_tau / 2`` each; a running mean during ``init_time`` after (re)initialisation).
+orientation and low-pass filtered there (second order with two vector states, Butterworth by
+default, DC delay ``accel_lowpass_tau``: :func:`.parameters.low_pass_constants`; a running mean
+during ``init_time`` after (re)initialisation).
 Linear accelerations that average out over ``τ`` cancel, while gravity stays put. The filter's
 corrections rotate the low-pass states along with ``q`` (as VQF's ``q_acc ⊗ LP(q_gyr ⊗ a)``).
 The measurement is the horizontal part of the normalised filtered vector; its content is a
@@ -56,7 +57,7 @@ from attitude_estimator.core.frames import WorldFrame, world_frame
 from attitude_estimator.core.heading import HeadingFusion
 from attitude_estimator.core.interval import TransitionSums, level_low_pass
 from attitude_estimator.core.outcome import CORE_OUTCOMES, Outcome
-from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.core.parameters import EstimatorParameters, low_pass_constants
 from attitude_estimator.core.propagation import StatePropagation
 from attitude_estimator.core.realign import GrossErrorMonitor
 from attitude_estimator.core.shock import ShockEpisodes
@@ -118,7 +119,7 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
     def _configure(self, params: EstimatorParameters) -> None:
         """Derived constants of the hot path (from the validated parameters)."""
         self.params = p = params
-        self._frame = world_frame(p.world_frame)
+        self._frame = world_frame(p.world_frame).turned(p.yaw_offset)
         self._ekf = p.use_ekf
         self._exponential = p.integrator == "exponential"
         self._min_a2 = p.min_accel * p.min_accel
@@ -132,7 +133,8 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
         self._shock = p.shock_threshold * p.gravity
         self._g = p.gravity
         self._correction_interval = 1.0 / p.correction_rate
-        self._inv_tau_stage = 2.0 / p.accel_lowpass_tau if p.accel_lowpass_tau > 0 else 1e300
+        stage_tau, self._lp_feedback = low_pass_constants(p)
+        self._inv_tau_stage = 1.0 / stage_tau if stage_tau > 0 else 1e300
 
     # ----------------------------------------------------------------------------- state
     def reset(self) -> None:
@@ -173,7 +175,8 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
 
     @property
     def frame(self) -> WorldFrame:
-        """The output world frame (:data:`.frames.WORLD_FRAMES` entry of ``world_frame``)."""
+        """The output world frame (:data:`.frames.WORLD_FRAMES` entry of ``world_frame``,
+        turned by ``yaw_offset``)."""
         return self._frame
 
     def covariances_of(self, snapshots: list[Snapshot | None]) -> NDArray[np.float64]:
@@ -200,6 +203,9 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
         (:attr:`Outcome.GYRO_ONLY`); a rate over ``max_rate`` is integrated as measured and
         flagged (:attr:`Outcome.GYRO_SATURATED`).
         """
+        queue = self._mag_queue  # magnetometer samples this one passes (.heading)
+        if queue and queue[0][0] < stamp - self._mag_hold:
+            self._release_magnetometer(stamp)
         counts = self.counts
         check = stamp + gx + gy + gz + ax + ay + az
         if check - check != 0.0 and not all(

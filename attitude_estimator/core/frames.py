@@ -6,6 +6,8 @@ The estimator's state is always ENU (REP-103: x east, y north, z up; gravity rea
 error covariance is ``C_W = R(r) C_ENU R(r)ᵀ``. Adding a frame (e.g. NWU: ``r`` = 90° about
 z, ``(√½, 0, 0, −√½)``) is one entry here; the parameter's choices, the node, the batch API and
 the evaluation all read this table. :func:`world_frame` raises on a name that is not in it.
+``yaw_offset`` turns the output about the frame's own z (:meth:`WorldFrame.turned`): the
+estimator reports in ``world_frame(world_frame).turned(yaw_offset)``.
 """
 
 from __future__ import annotations
@@ -72,6 +74,17 @@ class WorldFrame:
         rw, rx, ry, rz = self.from_enu
         inverse = WorldFrame(self.name, self.description, (rw, -rx, -ry, -rz))
         return inverse.orientations(q)
+
+    def turned(self, yaw: float) -> WorldFrame:
+        """This frame with the output turned by ``yaw`` (rad) about its own z axis
+        (``yaw_offset``): ``r' = R_z(yaw) ⊗ r``, ``R_z(yaw) = (cos ½yaw, 0, 0, sin ½yaw)``;
+        ``yaw == 0`` returns the frame itself."""
+        if yaw == 0.0:
+            return self
+        c, s = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+        rw, rx, ry, rz = self.from_enu
+        return WorldFrame(self.name, f"{self.description}, turned by {yaw:g} rad about z",
+                          (c * rw - s * rz, c * rx - s * ry, c * ry + s * rx, c * rz + s * rw))
 
     def covariance(self, cov_enu: NDArray[np.float64]) -> NDArray[np.float64]:
         """``R C Rᵀ`` for one 3×3 world-frame covariance or a stack (N, 3, 3) (rad²)."""

@@ -7,12 +7,20 @@
 
 Per magnetometer sample (:meth:`HeadingFusion.update_magnetometer`, scalar maths)
 ------------------------------------------------------------------------------
-1. Checks, each with a :class:`~.outcome.MagOutcome` reason; hard-iron offset subtracted.
-2. Matching by stamp: ``d = t_mag − t_state``. Within the window
-   ``W = max(mag_max_offset, τ̂)`` (``τ̂`` the observed IMU interval) the sample is used, else it
-   is ``mag_stale`` (behind) or ``mag_ahead``. Fed in stamp order (IMU first on equal stamps,
-   as :func:`~.batch.estimate_batch` does), a sample lies within one IMU interval ahead of the
-   state.
+1. Checks of the sample alone, each with a :class:`~.outcome.MagOutcome` reason; hard-iron
+   offset subtracted. A sample that passes waits in a queue (``mag_queued``, kept in stamp
+   order) until the first IMU sample stamped later than ``t_mag + mag_hold`` comes to
+   :meth:`update`, and is judged there, before that IMU sample's step
+   (:meth:`HeadingFusion._release_magnetometer`). Its
+   place among the IMU samples therefore follows from the stamps alone, not from when it was
+   handed over: a node that receives it up to ``mag_hold`` late (two subscriptions, another
+   driver) or early computes exactly what the offline batch computes. A sample stamped ahead
+   of the IMU stream waits until the stream gets there; at most :data:`MAX_QUEUED` wait, and
+   beyond that the one stamped latest is judged at once (``mag_ahead`` unless the IMU caught
+   up).
+2. Matching by stamp: ``d = t_mag − t_state`` (``≥ −mag_hold`` for a sample that waited).
+   Within the window ``W = max(mag_max_offset, τ̂)`` (``τ̂`` the observed IMU interval) the
+   sample is used, else it is ``mag_stale`` (behind) or ``mag_ahead``.
 3. World-frame field at the sample's true time ``t_mag − L`` (``L`` the magnetometer latency):
    ``q(t_s + e) = q ⊗ exp(½ ω e)`` with ``e = d − L`` and ``ω`` the last bias-corrected rate, so
    ``m_w = R(q) Rot(ω e) m`` (Rodrigues, exact for a constant rate).
@@ -50,6 +58,8 @@ none of this runs: the 6D results are bit for bit those without this module.
 from __future__ import annotations
 
 import math
+from bisect import insort
+from collections import deque
 
 from attitude_estimator.core.interval import LowPass
 from attitude_estimator.core.magnetometer import (
@@ -66,6 +76,9 @@ from attitude_estimator.core.scalar import multiply, rotate
 
 MAX_SAMPLE_SPAN = 0.25
 """s: the longest time one magnetometer sample stands for in ``T`` (a gap counts no more)."""
+MAX_QUEUED = 64
+"""Samples that may wait at once; beyond, the one stamped latest is judged at once (a stopped
+IMU stream, or stamps far in the future)."""
 MIN_HORIZONTAL = 1e-4
 """``|m̄_h|² / |m̄|²`` below which the field is too vertical for a heading (magnetic poles)."""
 _NO_FIELD = (0.0, 0.0, 0.0, 0.0)
@@ -80,6 +93,11 @@ class HeadingFusion:
         """Counters and the field-only parts (from ``__init__``, before ``reset``)."""
         self.mag_counts: dict[str, int] = {o.value: 0 for o in MAG_CORE_OUTCOMES}
         self.mag_fusions = 0  # heading updates of the EKF
+        self._mag_queue: deque[tuple[float, float, float, float, int]] = deque()
+        self._mag_calls = 0  # update_magnetometer calls: the sequence number of a sample
+        self.mag_log: list[tuple[int, MagOutcome]] | None = None
+        """When a list: ``(sequence number, outcome)`` of every sample as it is decided
+        (:func:`~.batch.estimate_batch` uses it for ``mag_outcomes``)."""
         self._mag_detector = DisturbanceDetector(self.params)
         self._mag_latency = LatencyEstimator(self.params)
         self._configure_heading(self.params)
@@ -91,6 +109,7 @@ class HeadingFusion:
         self._mag_min2 = p.mag_min_field * p.mag_min_field
         self._mag_max2 = p.mag_max_field * p.mag_max_field
         self._mag_window = p.mag_max_offset
+        self._mag_hold = p.mag_hold
         self._mag_azimuth = expected_azimuth(p)
         self._mag_r = p.mag_heading_noise ** 2
         self._mag_gate = p.mag_innovation_gate
@@ -108,6 +127,7 @@ class HeadingFusion:
         self._mag_seen: float | None = None  # state stamp at the last sample received
         self._mag_matched: float | None = None  # state stamp at the last sample matched
         self._mag_last: MagOutcome | None = None
+        self._mag_queue.clear()  # stamps of before a reset never match again
         self._restart_heading()
 
     def _restart_heading(self) -> None:
@@ -120,53 +140,83 @@ class HeadingFusion:
     def update_magnetometer(self, stamp: float, mx: float, my: float, mz: float) -> MagOutcome:
         """Feed one magnetometer sample: stamp (s), field (T, sensor frame, uncalibrated).
 
-        Matched to the state by stamp, taken to the world frame at its own time and judged by
-        the disturbance detector (module docstring); a trusted sample becomes part of the
-        heading measurement at the next correction. Never waits and never touches the IMU
-        path: without calls to this method the estimator is the 6D one, bit for bit.
+        Checked at once (a rejection is returned and counted); a sample that passes is
+        ``mag_queued`` and judged at the IMU sample that passes ``stamp + mag_hold`` (module
+        docstring): matched by stamp, taken to the world frame at its own time and judged by
+        the disturbance detector; a trusted one becomes part of the heading measurement at the
+        next correction. Never waits and never touches the IMU path: without calls to this
+        method the estimator is the 6D one, bit for bit.
         """
         self._mag_seen = self._stamp
+        sequence = self._mag_calls
+        self._mag_calls = sequence + 1
         if not self._mag_on:
-            return self._mag_reject(MagOutcome.DISABLED)
+            return self._mag_decided(MagOutcome.DISABLED, sequence)
         check = stamp + mx + my + mz
         if check - check != 0.0 and not all(math.isfinite(v) for v in (stamp, mx, my, mz)):
-            return self._mag_reject(MagOutcome.NON_FINITE)
+            return self._mag_decided(MagOutcome.NON_FINITE, sequence)
         if stamp <= 0.0:
-            return self._mag_reject(MagOutcome.ZERO_STAMP if stamp == 0.0
-                                    else MagOutcome.INVALID_STAMP)
+            return self._mag_decided(MagOutcome.ZERO_STAMP if stamp == 0.0
+                                    else MagOutcome.INVALID_STAMP, sequence)
         if mx == 0.0 and my == 0.0 and mz == 0.0:
-            return self._mag_reject(MagOutcome.ZERO)
+            return self._mag_decided(MagOutcome.ZERO, sequence)
         bx, by, bz = self._mag_bias
         mx -= bx
         my -= by
         mz -= bz
         n2 = mx * mx + my * my + mz * mz
         if not self._mag_min2 <= n2 <= self._mag_max2:
-            return self._mag_reject(MagOutcome.RANGE)
+            return self._mag_decided(MagOutcome.RANGE, sequence)
+        queue = self._mag_queue  # in stamp order: each waits for its own stamp only
+        entry = (stamp, mx, my, mz, sequence)
+        if not queue or stamp >= queue[-1][0]:
+            queue.append(entry)  # the usual case: in order
+        else:
+            insort(queue, entry)
+        if len(queue) > MAX_QUEUED:  # the one farthest ahead is judged now (mag_ahead)
+            self._judge_magnetometer(*queue.pop())
+        return MagOutcome.QUEUED
+
+    def _release_magnetometer(self, stamp: float) -> None:
+        """Judge the queued samples stamped before ``stamp − mag_hold`` (``stamp`` the IMU
+        sample about to be used; from :meth:`update`, before its step)."""
+        queue = self._mag_queue
+        due = stamp - self._mag_hold
+        while queue and queue[0][0] < due:
+            self._judge_magnetometer(*queue.popleft())
+
+    def _judge_magnetometer(self, stamp: float, mx: float, my: float, mz: float,
+                            sequence: int) -> None:
+        """Match one calibrated sample that passed the checks to the state now."""
         if not self.initialised:
-            return self._mag_reject(MagOutcome.NO_ESTIMATE)
+            self._mag_decided(MagOutcome.NO_ESTIMATE, sequence)
+            return
         d = stamp - self._stamp
         window = self._mag_window
         interval = self._gate.interval
         if interval is not None and interval > window:
             window = interval
         if d > window:
-            return self._mag_reject(MagOutcome.AHEAD)
+            self._mag_decided(MagOutcome.AHEAD, sequence)
+            return
         if d < -window:
-            return self._mag_reject(MagOutcome.STALE)
+            self._mag_decided(MagOutcome.STALE, sequence)
+            return
         outcome = self._match_field(stamp, d, mx, my, mz)
-        self.mag_counts[outcome.value] += 1
-        self._mag_last = outcome
-        return outcome
+        self._mag_decided(outcome, sequence)
 
-    def _mag_reject(self, outcome: MagOutcome) -> MagOutcome:
+    def _mag_decided(self, outcome: MagOutcome, sequence: int) -> MagOutcome:
+        """Count the decided ``outcome`` of sample ``sequence`` (and log it); returns it."""
         self.mag_counts[outcome.value] += 1
         self._mag_last = outcome
+        if self.mag_log is not None:
+            self.mag_log.append((sequence, outcome))
         return outcome
 
     def _interval_rate(self) -> tuple[float, float, float]:
-        """The mean raw rate (rad/s) of the interval so far (``gyro_sampling="interval_mean"``:
-        the state's last rate is not kept), else the last rate known."""
+        """The mean raw rate (rad/s) of the correction interval so far
+        (``gyro_sampling="interval_mean"``: each sample is already a mean over its own step), or
+        right after a correction the last sample's."""
         m = self._motion
         if m.count:
             inv = 1.0 / m.count

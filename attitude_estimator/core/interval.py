@@ -58,10 +58,11 @@ NO_MOTION = MotionSums(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 class LowPass(NamedTuple):
-    """The two cascaded first-order stages of a world-frame vector low-pass (m/s²).
+    """The two vector states of the second-order world-frame low-pass (m/s²).
 
-    Stage 1 ``(x1, y1, z1)`` filters the input, stage 2 ``(x2, y2, z2)`` filters stage 1;
-    stage 2 is the output. See :func:`low_pass_step`.
+    Stage 1 ``(x1, y1, z1)`` is driven by the input and stage 2's feedback, stage 2
+    ``(x2, y2, z2)`` filters stage 1 and is the output (two cascaded first-order stages when
+    the feedback κ is 1). See :func:`low_pass_step`.
     """
 
     x1: float
@@ -81,16 +82,18 @@ def level_low_pass(magnitude: float) -> LowPass:
 
 
 def low_pass_step(state: LowPass | None, k: float, averaging: bool,
-                  x: float, y: float, z: float) -> LowPass:
-    """One step ``s₁ += k (u − s₁)``, ``s₂ += k (s₁ − s₂)`` of the two-stage low-pass.
+                  x: float, y: float, z: float, feedback: float = 1.0) -> LowPass:
+    """One step ``s₁ += k (u − s₂ − κ (s₁ − s₂))``, ``s₂ += k (s₁ − s₂)`` of the low-pass.
 
-    ``k = Δt / τ_stage`` (clipped to 1); while ``averaging`` (running mean after
-    initialisation) stage 2 copies stage 1. ``None`` starts from zero.
+    ``k = Δt / τ_stage`` (clipped to 1), ``κ = feedback = 2ζ − 1``: ``κ = 1`` is two cascaded
+    first-order stages (ζ = 1), ``κ = √2 − 1`` the Butterworth response (see
+    :func:`attitude_estimator.core.parameters.low_pass_constants`). While ``averaging``
+    (running mean after initialisation) stage 2 copies stage 1. ``None`` starts from zero.
     """
     a, b, c, d, e, f = state if state is not None else ZERO_LOW_PASS
-    a += k * (x - a)
-    b += k * (y - b)
-    c += k * (z - c)
+    a += k * (x - d - feedback * (a - d))
+    b += k * (y - e - feedback * (b - e))
+    c += k * (z - f - feedback * (c - f))
     if averaging:
         return LowPass(a, b, c, a, b, c)
     return LowPass(a, b, c, d + k * (a - d), e + k * (b - e), f + k * (c - f))

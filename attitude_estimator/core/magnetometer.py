@@ -12,7 +12,7 @@ offset ``(mag_bias_x, mag_bias_y, mag_bias_z)`` (T) is subtracted first. ``decli
 (rad, positive east) is the azimuth of magnetic north east of true north; after it the state's
 world y axis is true north, so the expected azimuth of the horizontal field, measured from
 world +y towards +x (clockwise seen from above), is ``α₀ = D`` (:func:`expected_azimuth`). A
-``yaw_offset`` ψ₀ (imu_filter_madgwick's name, applied by the ROS node to every published
+``yaw_offset`` ψ₀ (imu_filter_madgwick's name, the output frame turned about z for every
 orientation, ``R_z(ψ₀) ⊗ q``) then puts the field at ``D − ψ₀`` in the published frame.
 
 Disturbance detection (after VQF, Laidig & Seel 2023)

@@ -75,16 +75,20 @@ class MagOutcome(str, enum.Enum):
     AHEAD = "mag_ahead"  # newer than the state by more than the matching window
     # rejected by the node before the core sees the sample
     MALFORMED = "mag_malformed"
+    # not yet decided: waiting for the IMU stream to pass its stamp (mag_hold)
+    QUEUED = "mag_queued"
 
 
 MAG_MATCHED = frozenset({MagOutcome.USED, MagOutcome.LEARNING, MagOutcome.DISTURBED})
 """Outcomes of samples that were matched to the state (the detector saw them)."""
 MAG_NODE_ONLY = frozenset({MagOutcome.MALFORMED})
 """Magnetometer reasons only the ROS node can see."""
-MAG_CORE_OUTCOMES: tuple[MagOutcome, ...] = tuple(o for o in MagOutcome if o not in MAG_NODE_ONLY)
-"""What ``update_magnetometer`` can return (the keys of its counts)."""
+MAG_CORE_OUTCOMES: tuple[MagOutcome, ...] = tuple(
+    o for o in MagOutcome if o not in MAG_NODE_ONLY and o is not MagOutcome.QUEUED)
+"""The final outcomes the core counts, the keys of its ``mag_counts`` (``QUEUED``, what
+``update_magnetometer`` returns for a sample that waits, is no outcome)."""
 MAG_REJECTION_REASONS: tuple[str, ...] = tuple(
     o.value for o in MagOutcome
-    if o not in (MagOutcome.USED, MagOutcome.LEARNING, MagOutcome.DISABLED))
+    if o not in (MagOutcome.USED, MagOutcome.LEARNING, MagOutcome.DISABLED, MagOutcome.QUEUED))
 """Counter keys of every reason a magnetometer sample was not fused while the magnetometer is
 on (``mag_learning`` and ``mag_disabled`` are states, not faults), in declaration order."""

@@ -47,6 +47,12 @@ class EstimatorParameters:
                              choices=("exponential", "first_order"))
     world_frame: str = _field("enu", "World frame of the output orientation (REP-103 ENU, "
                               "or NED)", choices=tuple(WORLD_FRAMES))
+    yaw_offset: float = _field(0.0, "imu_filter_madgwick's name: rotation about the world z "
+                               "axis (up in ENU, down in NED) applied to the output "
+                               "orientation, q_out = R_z(yaw_offset) ⊗ r ⊗ q (e.g. a known "
+                               "initial heading: without a magnetometer the heading starts at "
+                               "0); the state is not turned, so the tools and the node report "
+                               "alike", "rad", -2.0 * math.pi, 2.0 * math.pi)
     gyro_sampling: str = _field("instantaneous", "How the IMU samples the rate: "
                                 "'instantaneous' (the rate at the stamp; the step from the "
                                 "previous stamp integrates the mean of both ends) or "
@@ -89,6 +95,13 @@ class EstimatorParameters:
     gyro_noise_density: float = _field(0.005, "Gyro angle random walk (white rate noise "
                                        "density) driving the attitude error", "rad/s/√Hz",
                                        1e-6, 1.0)
+    gyro_rotation_noise: float = _field(0.005, "Attitude random walk per radian turned (about "
+                                        "any axis: gyro scale-factor and misalignment "
+                                        "errors grow with the rotation, not with time), "
+                                        "added to the gyro noise of the tilt axes (the "
+                                        "heading has heading_rotation_noise, of the same "
+                                        "size, for turns about the vertical)",
+                                        "rad/√rad", 0.0, 1.0)
     gyro_bias_random_walk: float = _field(2e-5, "Gyro bias random walk", "rad/s²/√Hz",
                                           0.0, 0.1)
     gyro_bias_initial_sigma: float = _field(0.05, "Initial standard deviation of each gyro "
@@ -101,6 +114,14 @@ class EstimatorParameters:
                                       "the accelerometer rotated into the (almost inertial) "
                                       "world frame: cancels linear accelerations that average "
                                       "out", "s", 0.0, 60.0)
+    accel_lowpass_damping: float = _field(math.sqrt(0.5), "Damping ratio ζ of the "
+                                          "second-order gravity low-pass (poles at "
+                                          "ω_c = 2ζ / accel_lowpass_tau, so its DC delay stays "
+                                          "accel_lowpass_tau): 1/√2 is Butterworth (as VQF; "
+                                          "half the leakage of fast linear accelerations of "
+                                          "ζ = 1 at the same delay), 1 two cascaded "
+                                          "first-order stages of accel_lowpass_tau / 2", "",
+                                          0.5, 1.0)
     shock_threshold: float = _field(0.5, "Accelerometer-norm deviation ||a|-g| that opens a "
                                     "shock / acceleration episode", "g", 0.01, 100.0)
     shock_max_velocity: float = _field(8.0, "Velocity change of an episode (integrated "
@@ -170,6 +191,11 @@ class EstimatorParameters:
                                    "the state's stamp is used, the orientation taken to its "
                                    "stamp by the current rate; a farther one is stale or ahead",
                                    "s", 0.0, 1.0)
+    mag_hold: float = _field(0.01, "A magnetometer sample waits until the IMU stream is this "
+                             "far past its stamp, then it is matched at that IMU sample: its "
+                             "place among the IMU samples follows from the stamps alone, so "
+                             "live equals offline whenever it arrives within this of the IMU "
+                             "sample stamped like it (below mag_max_offset)", "s", 0.0, 0.5)
     mag_latency: float = _field(0.0, "Delay of the magnetometer behind its stamps (its own "
                                 "filtering); with mag_latency_estimate, the value used until "
                                 "the online estimate is confident", "s", 0.0, 0.2)
@@ -244,6 +270,9 @@ class EstimatorParameters:
             raise ValueError("rest_rate_threshold is larger than any admissible rate")
         if self.mag_min_field >= self.mag_max_field:
             raise ValueError("mag_min_field must be below mag_max_field")
+        if self.mag_hold >= self.mag_max_offset and self.mag_hold > 0.0:
+            raise ValueError("mag_hold must be below mag_max_offset (a held sample must still "
+                             "match)")
 
     def replace(self, **changes: Any) -> EstimatorParameters:
         """A validated copy with ``changes`` applied (unknown names → ValueError)."""
@@ -257,3 +286,18 @@ class EstimatorParameters:
     def field_metadata(cls) -> dict[str, dict[str, Any]]:
         """``{name: {"description", "unit", "min", "max", "choices", "default"}}``."""
         return {f.name: {**f.metadata, "default": f.default} for f in dataclasses.fields(cls)}
+
+
+def low_pass_constants(p: EstimatorParameters) -> tuple[float, float]:
+    """``(τ_s, κ)`` of the gravity low-pass (:func:`.interval.low_pass_step`), s and 1.
+
+    The low-pass ``τ_s ṡ₁ = u − s₂ − κ (s₁ − s₂)``, ``τ_s ṡ₂ = s₁ − s₂`` has the transfer
+    function ``s₂/u = 1 / (τ_s² s² + (1 + κ) τ_s s + 1)``: natural frequency ``ω_c = 1/τ_s``,
+    damping ``ζ = (1 + κ) / 2`` and DC group delay ``2ζ/ω_c``. With
+    ``τ_s = accel_lowpass_tau / (2ζ)`` and ``κ = 2ζ − 1`` the delay is ``accel_lowpass_tau``
+    for every ζ; ζ = 1 gives two cascaded first-order stages of ``τ/2``, ζ = 1/√2 the
+    Butterworth filter of VQF (``ω_c = √2/τ``), whose high-frequency gain ``1/(τ_s ω)²`` is
+    half the cascade's.
+    """
+    zeta = p.accel_lowpass_damping
+    return p.accel_lowpass_tau / (2.0 * zeta), 2.0 * zeta - 1.0

@@ -95,8 +95,8 @@ class StatePropagation:
                     ry_ -= c * (dy - slope[1])
                     rz_ -= c * (dz - slope[2])
                 self._previous_slope = (dx, dy, dz, dt)
-        else:
-            rx_, ry_, rz_ = gx, gy, gz
+        else:  # the sample is the interval's mean rate; kept as the last rate known
+            self._previous_rate = rx_, ry_, rz_ = gx, gy, gz
 
         # ---- gyro propagation: q ← q ⊗ exp(½ ω Δt) (or eq 1.9), scalar maths inlined
         bx, by, bz = self._bias
@@ -184,7 +184,7 @@ class StatePropagation:
             m.count + 1, m.gyro_x + gx, m.gyro_y + gy, m.gyro_z + gz, m.gyro_square + w2,
             m.accel_x + ax, m.accel_y + ay, m.accel_z + az, m.accel_square + a2))
 
-        # ---- two-stage low-pass in the world frame (running mean right after init)
+        # ---- second-order low-pass in the world frame (running mean right after init)
         l1x, l1y, l1z, l2x, l2y, l2z = self._low_pass
         k = dt * self._inv_tau_stage
         averaging = False
@@ -196,9 +196,10 @@ class StatePropagation:
                 averaging = True
         if k > 1.0:
             k = 1.0
-        l1x += k * (awx - l1x)
-        l1y += k * (awy - l1y)
-        l1z += k * (awz - l1z)
+        kappa = self._lp_feedback  # s₁ += k (u − s₂ − κ (s₁ − s₂)), s₂ += k (s₁ − s₂)
+        l1x += k * (awx - l2x - kappa * (l1x - l2x))
+        l1y += k * (awy - l2y - kappa * (l1y - l2y))
+        l1z += k * (awz - l2z - kappa * (l1z - l2z))
         if averaging:
             l2x, l2y, l2z = l1x, l1y, l1z
         else:
@@ -213,9 +214,9 @@ class StatePropagation:
         dev = math.sqrt(a2) - self._g
         shock = dev > self._shock or dev < -self._shock
         if shock or shocks.in_episode:
-            shocks.step(shock, awx, awy, awz, dt, k, averaging, l2x, l2y, l2z)
+            shocks.step(shock, awx, awy, awz, dt, k, averaging, l2x, l2y, l2z, kappa)
         if shocks.rejected is not None:
-            shocks.decay(k, averaging)
+            shocks.decay(k, averaging, kappa)
 
         if span >= self._correction_interval:
             self._close_interval(stamp, gx, gy, gz, ax, ay, az)

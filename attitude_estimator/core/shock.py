@@ -52,7 +52,7 @@ class ShockEpisodes:
         self._reference = (0.0, 0.0, 0.0)
 
     def step(self, shock: bool, awx: float, awy: float, awz: float, dt: float, k: float,
-             averaging: bool, gx: float, gy: float, gz: float) -> None:
+             averaging: bool, gx: float, gy: float, gz: float, feedback: float = 1.0) -> None:
         """One sample while ``shock`` or an episode is open: world-frame specific force
         ``a_w`` (m/s²), ``dt`` (s), the low-pass gain ``k`` / ``averaging`` of this sample and
         the low-passed gravity ``(gx, gy, gz)`` after it (the episode reference when it opens)."""
@@ -72,10 +72,10 @@ class ShockEpisodes:
         self._velocity = (vx, vy, vz)
         v2 = vx * vx + vy * vy + vz * vz
         if shock:
-            self.episode = low_pass_step(self.episode, k, averaging, ex, ey, ez)
+            self.episode = low_pass_step(self.episode, k, averaging, ex, ey, ez, feedback)
             self._quiet = 0.0
         else:
-            self.episode = low_pass_step(self.episode, k, averaging, 0.0, 0.0, 0.0)
+            self.episode = low_pass_step(self.episode, k, averaging, 0.0, 0.0, 0.0, feedback)
             self._quiet += dt
             if v2 < self._settled_v2:
                 self.in_episode = False
@@ -90,9 +90,9 @@ class ShockEpisodes:
                 self.episode = None
         self.hold = self.in_episode and v2 >= self._sustained_v2
 
-    def decay(self, k: float, averaging: bool) -> None:
+    def decay(self, k: float, averaging: bool, feedback: float = 1.0) -> None:
         """Let the rejected response decay like the low-pass (call while it exists)."""
-        d = self.rejected = low_pass_step(self.rejected, k, averaging, 0.0, 0.0, 0.0)
+        d = self.rejected = low_pass_step(self.rejected, k, averaging, 0.0, 0.0, 0.0, feedback)
         if (d.x1 * d.x1 + d.y1 * d.y1 + d.z1 * d.z1 + d.x2 * d.x2 + d.y2 * d.y2
                 + d.z2 * d.z2) < DECAYED:
             self.rejected = None

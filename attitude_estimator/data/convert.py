@@ -259,14 +259,16 @@ def convert(input_path: str | Path, output: str | Path, start: float | None = No
 
     Raises:
         LoadError: the input cannot be read.
-        ConversionError: the output exists, a bad clip, the bag cannot be written (no partial
-            bag is left).
+        ConversionError: the output exists or its folder does not, a bad clip, the bag cannot
+            be written (no partial bag is left).
     """
     input_path, output = Path(input_path), Path(output)
     if not input_path.exists():
         raise ConversionError(f"{input_path}: no such file")
     if output.exists():
         raise ConversionError(f"{output}: exists already, not overwriting")
+    if not output.parent.is_dir():
+        raise ConversionError(f"{output.parent}: no such folder (nothing is created silently)")
     if (start is not None and start < 0) or (duration is not None and duration <= 0):
         raise ConversionError("--start must be >= 0 and --duration > 0")
     recording = load_file(input_path, options)

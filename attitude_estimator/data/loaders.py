@@ -161,7 +161,7 @@ def add_topic_arguments(parser: argparse.ArgumentParser, reference: bool = True)
                                  "(default /ground_truth/attitude)")
     parser.add_argument("--mag-topic", metavar="TOPIC",
                         help="bags: the sensor_msgs/MagneticField topic (default /imu/mag, "
-                             "else the only one); carried along, not yet fused")
+                             "else the only one): the 9D heading, unless use_mag is false")
 
 
 def topic_options(args: argparse.Namespace,

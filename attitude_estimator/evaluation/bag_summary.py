@@ -10,6 +10,13 @@ the reference's roll / pitch, and the accuracy against the reference
 reference's lag behind the gyro is measured and removed where the reference is an estimate
 (:mod:`.trial`, with the default ``gyro_sampling``). Estimates none of whose stamps is an IMU
 stamp of the bag (captured from another bag) are an error, not "0 % covered".
+
+Heading: when the bag has a magnetometer (``--mag-topic``, else ``/imu/mag`` or its only
+``MagneticField`` topic) the estimate is taken to have used it (the node's default
+``use_mag``, and replay plays every topic; ``mag_used=False`` says otherwise), so the text adds
+the reference's yaw beside ours and BROAD's heading and total RMSE (:mod:`.metrics`), and the
+plot the heading error over time and yaw. Without a magnetometer the heading is the 6D one,
+which starts at 0 and drifts: no heading accuracy is given.
 """
 
 from __future__ import annotations
@@ -44,10 +51,12 @@ def _check_plot(plot: str | Path | None) -> None:
 
 
 def summarise(csv_path: str | Path, bag: str | Path, rows: int = TABLE_ROWS,
-              plot: str | Path | None = None, options: LoadOptions = DEFAULT_OPTIONS) -> str:
+              plot: str | Path | None = None, options: LoadOptions = DEFAULT_OPTIONS,
+              mag_used: bool | None = None) -> str:
     """Text summary of an estimates CSV against ``bag`` (topics from ``options``); with
     ``plot`` also a PNG of the error over time and roll / pitch
-    (:func:`attitude_estimator.evaluation.plots.plot_capture`).
+    (:func:`attitude_estimator.evaluation.plots.plot_capture`). ``mag_used``: whether the
+    estimate used a magnetometer (``None``: if the bag has one; module doc).
 
     Raises:
         attitude_estimator.data.recording.LoadError: unreadable CSV or bag, no estimate
@@ -76,9 +85,15 @@ def summarise(csv_path: str | Path, bag: str | Path, rows: int = TABLE_ROWS,
             recording = shift_reference(recording, removed)
             lines.append(f"reference {recording.reference_name} lags the gyro by "
                          f"{removed * 1e3:.2f} ms: removed, as evaluate does")
+    heading = recording.mag is not None if mag_used is None else mag_used
+    if heading:
+        lines.append(f"magnetometer in the bag ({len(recording.mag)} samples): yaw is the "
+                     "absolute (9D) heading, ENU (0 = x east, 90° = y north)")
     header = f"{'t [s]':>9} {'roll':>8} {'pitch':>8} {'yaw':>8}"
     if recording.reference is not None:
         header += f" | {'ref roll':>8} {'ref pitch':>9}"
+        if heading:
+            header += f" {'ref yaw':>8}"
     lines += [header + "   (degrees)"]
     t0 = recording.stamps[0]
     for i in np.linspace(0, len(recording) - 1, rows).astype(int):
@@ -87,16 +102,20 @@ def summarise(csv_path: str | Path, bag: str | Path, rows: int = TABLE_ROWS,
         r, p, y = np.degrees(quat.to_euler(estimate[i]))
         line = f"{recording.stamps[i] - t0:9.2f} {r:8.2f} {p:8.2f} {y:8.2f}"
         if recording.reference is not None and np.all(np.isfinite(recording.reference[i])):
-            rr, rp, _ = np.degrees(quat.to_euler(recording.reference[i]))
-            line += f" | {rr:8.2f} {rp:9.2f}"
+            rr, rp, ry = np.degrees(quat.to_euler(recording.reference[i]))
+            line += f" | {rr:8.2f} {rp:9.2f}" + (f" {ry:8.2f}" if heading else "")
         lines.append(line)
     if recording.reference is None:
         lines.append("bag has no reference attitude: no accuracy")
     else:
-        scores = metrics.evaluate_trial(estimate, recording)
+        scores = metrics.evaluate_trial(estimate, recording, heading)
         what = "motion phases" if recording.movement is not None else "all samples"
         lines.append(f"inclination RMSE vs {recording.kind} reference over {what}: "
                      f"{scores.inclination_rmse_deg:.3f} deg ({scores.scored_samples} samples)")
+        if heading:
+            lines.append(f"heading RMSE (9D, BROAD's definition) vs {recording.kind} reference "
+                         f"over {what}: {scores.heading_rmse_deg:.3f} deg; total RMSE "
+                         f"{scores.total_rmse_deg:.3f} deg")
         if scores.roll_rms_deg is not None:
             lines.append(f"roll / pitch RMS difference to {_reference_label(recording.kind)}: "
                          f"{scores.roll_rms_deg:.3f} / {scores.pitch_rms_deg:.3f} deg")
@@ -105,7 +124,8 @@ def summarise(csv_path: str | Path, bag: str | Path, rows: int = TABLE_ROWS,
 
         try:
             written = plot_capture(plot, recording, estimate,
-                                   reference_label=_reference_label(recording.kind))
+                                   reference_label=_reference_label(recording.kind),
+                                   heading=heading)
         except OSError as error:
             raise SummaryError(f"--plot {plot}: cannot write ({error.strerror})") from None
         lines.append(f"plot: {written}")

@@ -14,10 +14,14 @@ Usage::
 every K-th IMU sample, reference and motion phases alike), the reference's lag behind the
 gyro measured and — for estimate references only — removed (:mod:`.trial` states the
 policy), then :func:`~attitude_estimator.core.batch.estimate_batch` (the node's code path)
-and the peers with our ``gyro_latency`` and ``gyro_sampling`` (:mod:`.peers`). The table
-(:mod:`.report`) gives per recording the inclination RMSE over the motion phases (degrees,
-BROAD's 6D metric, :mod:`.metrics`), for estimate references the RMS roll / pitch
-difference, and the measured lag. Estimates in another world frame (``--param
+and the peers with our ``gyro_latency`` and ``gyro_sampling`` (:mod:`.peers`). A recording's
+magnetometer (BROAD ``imu_mag``, a bag's ``/imu/mag``, a PX4 log's) is used when it has one
+and ``use_mag`` is true (default; ``--param use_mag=false``: 6D): fed to ``estimate_batch``
+and to VQF, which then runs in 9D (the other peers stay 6D). The table (:mod:`.report`)
+gives per recording the inclination RMSE over the motion phases (degrees, BROAD's 6D
+metric, :mod:`.metrics`), for 9D recordings BROAD's heading and total RMSE (``hdg``,
+``tot``; columns only when some recording used its magnetometer), for estimate references
+the RMS roll / pitch difference, and the measured lag. Estimates in another world frame (``--param
 world_frame=ned``) are turned back to ENU before scoring. ``--jobs N`` evaluates N
 recordings at a time in worker processes (:mod:`.jobs`), with exactly the serial result.
 
@@ -25,14 +29,18 @@ Outputs (folders must exist: nothing is created silently):
 
 * ``--json FILE``: ``{"trials": {trial: {"inclination_rmse_deg", "samples", "scored_samples",
   "coverage", "kind", "source", "reference", "reference_lag_ms",
-  "reference_lag_correlation", "reference_lag_removed_ms", ["roll_rms_deg", "pitch_rms_deg",
-  "roll_pitch_rms_deg"], ["peers": {peer: {...}}]}}, "mean_inclination_rmse_deg",
-  ["peers_mean_inclination_rmse_deg", "peer_treatment"], "parameters", "decimate",
-  "reference_lag", "throughput_samples_per_s"}`` (NaN → null).
+  "reference_lag_correlation", "reference_lag_removed_ms", "mag_used", ["heading_rmse_deg",
+  "total_rmse_deg"], ["roll_rms_deg", "pitch_rms_deg", "roll_pitch_rms_deg"], ["peers":
+  {peer: {...}}]}}, "mean_inclination_rmse_deg", ["mean_heading_rmse_deg",
+  "mean_total_rmse_deg"], ["peers_mean_inclination_rmse_deg", ["peers_mean_heading_rmse_deg",
+  "peers_mean_total_rmse_deg"], "peer_treatment"], "parameters", "decimate",
+  "reference_lag", "throughput_samples_per_s"}`` (NaN → null; heading / total only where
+  the magnetometer was used, ``peer_treatment["magnetometer"]``: the peers run in 9D).
 * ``--estimates DIR``: ``DIR/<trial>.csv``, one row per IMU sample in input order
   (:func:`attitude_estimator.data.estimates_csv.write_estimates`): the estimator's output as
   is (sensor → its ``world_frame``), NaN before the first estimate.
-* ``--plot DIR``: ``DIR/<trial>_error.png`` (error over time, motion phases shaded) and
+* ``--plot DIR``: ``DIR/<trial>_error.png`` (inclination error over time, and heading error
+  for 9D filters, motion phases shaded) and
   ``DIR/summary.png`` (RMSE per trial, ours vs peers), see :mod:`.plots`.
 
 The throughput line times only :func:`estimate_batch` (samples / s). A tqdm progress bar goes to

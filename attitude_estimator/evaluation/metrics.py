@@ -1,10 +1,25 @@
 """Attitude error metrics against a reference, vectorised over samples, ROS-free.
 
-Inclination error (BROAD's 6D metric, Laidig et al. 2021): with both quaternions sensor → world
-(w, x, y, z), the error quaternion ``e = q_est ⊗ q_ref⁻¹`` is a rotation in the world frame.
-Splitting it into a rotation about the vertical ``z`` (heading, unobservable without a
-magnetometer) and the rest, the remaining tilt angle is ``2·arccos(√(e_w² + e_z²))`` (rad):
-a pure heading offset gives 0, a tilt of θ about a horizontal axis gives θ.
+BROAD's metrics (Laidig et al. 2021, "BROAD—A Benchmark for Robust Inertial Orientation
+Estimation", Data 6(7); reproduced from its ``example_code/broad_utils.py``, github.com/dlaidig/
+broad: ``calculateErrorQuatEarth``, ``calculateInclinationError``, ``calculateHeadingError``,
+``calculateTotalError``, ``rmse``). With both quaternions sensor → world (w, x, y, z), each
+normalised, the error quaternion ``e = q_est ⊗ q_ref⁻¹`` (normalised again) is a rotation in
+the world frame, and (rad):
+
+* inclination (the 6D metric): ``2·arccos(clip(√(e_w² + e_z²), 0, 1))``, the tilt left after
+  taking out a rotation about the vertical ``z``: a pure heading offset gives 0, a tilt of θ
+  about a horizontal axis gives θ;
+* heading (9D): ``2·arctan(|e_z / e_w|)``, the rotation about the vertical (π where e_w = 0);
+* total (9D): ``2·arccos(clip(|e_w|, 0, 1))``, the whole rotation angle of ``e``.
+
+Heading frame: ``broad_utils`` aligns nothing for 9D. ``e`` is taken as it is, so the estimate
+must already be in the reference's ENU world frame (BROAD: ``y`` = magnetic north); a constant
+heading offset counts in full. The one alignment of BROAD's example code is in
+``process_data.py``, on the *estimate*: Madgwick's / Mahony's earth frame (``x`` north) is
+turned into ENU by ``q_z(90°) ⊗ q``. Ours and VQF's 9D outputs are ENU with ``y`` = magnetic
+north already (declination 0), so nothing is aligned here either. For the 6D inclination the
+heading frame does not matter.
 
 Roll/pitch differences (for references that are an estimate from the same IMU, e.g. PX4's own
 EKF2 or a MAVROS ``imu/data``, not truth: ``Recording.reference_is_estimate``) compare the
@@ -33,27 +48,52 @@ def _valid_rows(*quaternions: np.ndarray) -> np.ndarray:
     return ok
 
 
-def inclination_error(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """Per-sample inclination error, rad: ``2·arccos(√(e_w² + e_z²))``, ``e = q_est ⊗ q_ref⁻¹``.
+def error_quaternion(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Per-sample world-frame error ``e = q_est ⊗ q_ref⁻¹`` (both normalised, ``e`` too), as
+    ``broad_utils.calculateErrorQuatEarth``.
 
     Args:
         estimate, reference: (N, 4) quaternions (w, x, y, z), sensor → world; need not be
-            exactly unit (both are normalised); NaN rows allowed.
+            exactly unit; NaN rows allowed.
 
     Returns:
-        (N,) error in [0, π], NaN where either row is missing.
+        (N, 4) unit quaternions, NaN rows where either input row is missing.
     """
     estimate = np.asarray(estimate, dtype=np.float64)
     reference = np.asarray(reference, dtype=np.float64)
     if estimate.shape != reference.shape or estimate.ndim != 2 or estimate.shape[1] != 4:
         raise ValueError(f"need two (N, 4) arrays, got {estimate.shape} and {reference.shape}")
     ok = _valid_rows(estimate, reference)
-    error = np.full(len(estimate), np.nan)
+    e = np.full(estimate.shape, np.nan)
     if ok.any():
         q_est, q_ref = quat.normalise(estimate[ok]), quat.normalise(reference[ok])
-        e = quat.multiply(q_est, quat.conjugate(q_ref))
-        error[ok] = 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
-    return error
+        e[ok] = quat.normalise(quat.multiply(q_est, quat.conjugate(q_ref)))
+    return e
+
+
+def inclination_error(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Per-sample inclination error, rad: ``2·arccos(clip(√(e_w² + e_z²), 0, 1))`` of
+    :func:`error_quaternion`; (N,) in [0, π], NaN where either row is missing."""
+    e = error_quaternion(estimate, reference)
+    with np.errstate(invalid="ignore"):
+        return 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
+
+
+def heading_error(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Per-sample heading error, rad: ``2·arctan(|e_z / e_w|)`` of :func:`error_quaternion`
+    (no heading alignment: module doc); (N,) in [0, π] (π where ``e_w = 0``), NaN where
+    either row is missing."""
+    e = error_quaternion(estimate, reference)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 2.0 * np.arctan(np.abs(e[:, 3] / e[:, 0]))
+
+
+def total_error(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Per-sample total error, rad: ``2·arccos(clip(|e_w|, 0, 1))`` of
+    :func:`error_quaternion`, the whole rotation angle; (N,) in [0, π], NaN where missing."""
+    e = error_quaternion(estimate, reference)
+    with np.errstate(invalid="ignore"):
+        return 2.0 * np.arccos(np.clip(np.abs(e[:, 0]), 0.0, 1.0))
 
 
 def roll_pitch_difference(
@@ -100,6 +140,8 @@ class TrialMetrics:
         roll_rms_deg, pitch_rms_deg: RMS roll / pitch difference (estimate references only:
             PX4, ``Imu`` orientation).
         roll_pitch_rms_deg: ``√(mean(Δroll² + Δpitch²) / 2)`` (estimate references only).
+        heading_rmse_deg, total_rmse_deg: BROAD's heading / total RMSE over the same samples
+            (9D only: ``None`` unless scored with ``heading=True``).
     """
 
     inclination_rmse_deg: float
@@ -109,6 +151,8 @@ class TrialMetrics:
     roll_rms_deg: float | None = None
     pitch_rms_deg: float | None = None
     roll_pitch_rms_deg: float | None = None
+    heading_rmse_deg: float | None = None
+    total_rmse_deg: float | None = None
 
     def as_dict(self) -> dict:
         """Plain dict without the ``None`` entries (for JSON)."""
@@ -122,8 +166,10 @@ def score_mask(recording: Recording) -> np.ndarray:
     return np.asarray(recording.movement, dtype=bool)
 
 
-def evaluate_trial(estimate: np.ndarray, recording: Recording) -> TrialMetrics:
-    """Score an (N, 4) estimate (w, x, y, z, sensor → ENU) against ``recording.reference``.
+def evaluate_trial(estimate: np.ndarray, recording: Recording, heading: bool = False
+                   ) -> TrialMetrics:
+    """Score an (N, 4) estimate (w, x, y, z, sensor → ENU) against ``recording.reference``;
+    with ``heading`` (a 9D estimate: magnetometer used) also BROAD's heading and total RMSE.
 
     Raises:
         ValueError: the recording has no reference or the shapes differ.
@@ -144,6 +190,11 @@ def evaluate_trial(estimate: np.ndarray, recording: Recording) -> TrialMetrics:
         scored_samples=int(scored.sum()),
         coverage=float(scored.sum() / max(int(mask.sum()), 1)),
     )
+    if heading:
+        result.heading_rmse_deg = float(np.degrees(rms(
+            heading_error(estimate, recording.reference), mask)))
+        result.total_rmse_deg = float(np.degrees(rms(
+            total_error(estimate, recording.reference), mask)))
     if recording.reference_is_estimate:
         d_roll, d_pitch = roll_pitch_difference(estimate, recording.reference)
         both = np.concatenate([d_roll[mask], d_pitch[mask]])

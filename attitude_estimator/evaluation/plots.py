@@ -3,11 +3,13 @@
 * :func:`plot_trial_errors`: one trial's inclination error over time (degrees, log scale, so a
   0.3° and a 30° filter are both readable; drawn as a 0.5 s moving RMS so several estimators
   stay distinguishable), one line per estimator with its RMSE in the legend, motion phases
-  (the scored ``movement`` samples) shaded.
+  (the scored ``movement`` samples) shaded; for a 9D trial (magnetometer used) BROAD's heading
+  error below it, the same way.
 * :func:`plot_summary`: RMSE per trial and the mean over trials, one bar per estimator.
 * :func:`plot_capture`: one estimate against its bag (``capture --summarise --plot``, the
-  demo): the inclination error over time with the motion phases shaded, then roll and pitch
-  of the estimate and the reference.
+  demo): the inclination error over time with the motion phases shaded, with a magnetometer
+  used also the heading error, then roll and pitch (and yaw) of the estimate and the
+  reference.
 """
 
 from __future__ import annotations
@@ -92,6 +94,8 @@ def plot_trial_errors(
     movement: np.ndarray | None = None,
     reference_label: str = "reference",
     smoothing_s: float = 0.5,
+    heading_deg: dict[str, np.ndarray] | None = None,
+    heading_rmse_deg: dict[str, float] | None = None,
 ) -> Path:
     """Write the error-over-time figure of one trial.
 
@@ -105,27 +109,36 @@ def plot_trial_errors(
         reference_label: what the error is measured against (axis label).
         smoothing_s: the lines show the moving RMS over this window (s) so that traces of
             several estimators stay distinguishable; 0 draws the raw per-sample error.
+        heading_deg, heading_rmse_deg: as ``errors_deg`` / ``rmse_deg`` for BROAD's heading
+            error (9D estimators only), drawn in a second panel; ``None``: none.
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(12, 4.5), layout="constrained")
-    shade_motion(ax, times, movement)
+    panels = [("inclination", errors_deg, rmse_deg)]
+    if heading_deg:
+        panels.append(("heading", heading_deg, heading_rmse_deg or {}))
+    fig, axes = plt.subplots(len(panels), 1, sharex=True, squeeze=False,
+                             figsize=(12, 4.5 * len(panels)), layout="constrained")
     window = _window(times, smoothing_s)
-    for k, (label, error) in enumerate(errors_deg.items()):
-        ax.plot(
-            times, np.maximum(moving_rms(error, window), ERROR_FLOOR_DEG),
-            color=COLOURS[k % len(COLOURS)],
-            linewidth=1.4 if k == 0 else 0.8, alpha=1.0 if k == 0 else 0.8, zorder=3 - k * 0.1,
-            label=f"{label}: RMSE {rmse_deg.get(label, float('nan')):.2f}°",
-        )
-    ax.set_yscale("log")
-    _readable_log_axis(ax.yaxis)
+    smoothing = f", {smoothing_s:g} s moving RMS" if window > 1 else ""
+    colours = {label: COLOURS[k % len(COLOURS)] for k, label in enumerate(errors_deg)}
+    for ax, (what, errors, rmse) in zip(axes[:, 0], panels, strict=True):
+        shade_motion(ax, times, movement)
+        for k, (label, error) in enumerate(errors.items()):
+            ax.plot(
+                times, np.maximum(moving_rms(error, window), ERROR_FLOOR_DEG),
+                color=colours.get(label, COLOURS[k % len(COLOURS)]),
+                linewidth=1.4 if k == 0 else 0.8, alpha=1.0 if k == 0 else 0.8,
+                zorder=3 - k * 0.1, label=f"{label}: RMSE {rmse.get(label, float('nan')):.2f}°",
+            )
+        ax.set_yscale("log")
+        _readable_log_axis(ax.yaxis)
+        ax.set_ylabel(f"{what} error vs {reference_label}\n(°{smoothing}, log scale)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="upper left", fontsize=9, framealpha=0.9)
+    ax = axes[-1, 0]
     ax.set_xlim(times[0], times[-1])
     ax.set_xlabel("time (s)")
-    smoothing = f", {smoothing_s:g} s moving RMS" if window > 1 else ""
-    ax.set_ylabel(f"inclination error vs {reference_label}\n(°{smoothing}, log scale)")
-    ax.set_title(title)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="upper left", fontsize=9, framealpha=0.9)
+    axes[0, 0].set_title(title)
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -181,10 +194,11 @@ def plot_summary(path: str | Path, table: dict[str, dict[str, float]]) -> Path:
 
 def plot_capture(path: str | Path, recording: Recording, estimate: np.ndarray,
                  label: str = "attitude_estimator", reference_label: str = "reference",
-                 smoothing_s: float = 0.5) -> Path:
+                 smoothing_s: float = 0.5, heading: bool = False) -> Path:
     """Write one estimate against its recording's reference: the inclination error over time
     (degrees, per sample and as a ``smoothing_s`` moving RMS, motion phases shaded), then
-    roll and pitch (ZYX Euler, degrees) of the estimate and the reference.
+    roll and pitch (ZYX Euler, degrees) of the estimate and the reference. With ``heading``
+    (the estimate used a magnetometer) also BROAD's heading error the same way, and yaw.
 
     Args:
         path: PNG file to write (its folder must exist).
@@ -193,16 +207,21 @@ def plot_capture(path: str | Path, recording: Recording, estimate: np.ndarray,
         label: legend of the estimate.
         reference_label: what the reference is (legend and axis).
         smoothing_s: window of the moving RMS, s.
+        heading: add the heading error (below the inclination error) and yaw panels.
     """
     plt = _pyplot()
     t = recording.stamps - recording.stamps[0]
     has_reference = recording.reference is not None
-    fig, axes = plt.subplots(3 if has_reference else 2, 1, sharex=True, figsize=(11, 7.5),
+    errors = [("inclination", metrics.inclination_error)] if has_reference else []
+    if has_reference and heading:
+        errors.append(("heading", metrics.heading_error))
+    angles = ("roll", "pitch", "yaw") if heading else ("roll", "pitch")
+    fig, axes = plt.subplots(len(errors) + len(angles), 1, sharex=True,
+                             figsize=(11, 2.5 * (len(errors) + len(angles)) + 0.5),
                              layout="constrained",
-                             height_ratios=[1.3, 1, 1] if has_reference else [1, 1])
-    if has_reference:
-        ax = axes[0]
-        error = np.degrees(metrics.inclination_error(estimate, recording.reference))
+                             height_ratios=[1.3] * len(errors) + [1] * len(angles))
+    for ax, (what, function) in zip(axes, errors, strict=False):
+        error = np.degrees(function(estimate, recording.reference))
         mask = metrics.score_mask(recording)
         shade_motion(ax, t, recording.movement)
         ax.plot(t, error, color="tab:blue", alpha=0.3, linewidth=0.6, label="per sample")
@@ -210,12 +229,12 @@ def plot_capture(path: str | Path, recording: Recording, estimate: np.ndarray,
                 linewidth=1.4, label=f"{smoothing_s:g} s moving RMS; RMSE over "
                 f"{'motion phases' if recording.movement is not None else 'all samples'} "
                 f"{metrics.rms(error, mask):.2f}°")
-        ax.set_ylabel(f"inclination error\nvs {reference_label} (°)")
+        ax.set_ylabel(f"{what} error\nvs {reference_label} (°)")
         ax.set_ylim(bottom=0.0)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
     ok = np.all(np.isfinite(estimate), axis=1)
-    for ax, k, name in zip(axes[-2:], (0, 1), ("roll", "pitch"), strict=True):
+    for ax, k, name in zip(axes[len(errors):], range(len(angles)), angles, strict=True):
         shade_motion(ax, t, recording.movement)
         ax.plot(t[ok], np.degrees(quat.to_euler(estimate[ok])[k]), label=label)
         if has_reference:
@@ -224,7 +243,7 @@ def plot_capture(path: str | Path, recording: Recording, estimate: np.ndarray,
                     "--", label=reference_label)
         ax.set_ylabel(f"{name} (°)")
         ax.grid(True, alpha=0.3)
-    axes[-2].legend(loc="upper right", fontsize=8)
+    axes[len(errors)].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
     axes[-1].set_xlim(t[0], t[-1])
     axes[0].set_title(f"{recording.name}: {label}")

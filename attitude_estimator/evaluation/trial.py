@@ -5,6 +5,11 @@
 reference's lag behind the gyro (:mod:`.lag`), remove it where the reference is an estimate
 (policy below), run :func:`~attitude_estimator.core.batch.estimate_batch` and every peer
 (:mod:`.peers`, with the same :class:`~.peers.Treatment`), score them (:mod:`.metrics`).
+
+Magnetometer: when the recording has one and ``use_mag`` is true (the default; ``--param
+use_mag=false`` gives 6D), it goes to ``estimate_batch`` (stamps :func:`.peers.mag_seconds`,
+field in T) and to the 9D peers (:data:`.peers.MAG_PEERS`: VQF), and the scores add BROAD's
+heading and total RMSE (:mod:`.metrics`) for ours and for those peers.
 It is a pure top-level function of picklable arguments, so any process pool or cluster
 engine can map it over a list of files.
 
@@ -36,7 +41,7 @@ from attitude_estimator.data.recording import ESTIMATE_KINDS, Recording
 from attitude_estimator.data.reference import shift_reference
 from attitude_estimator.evaluation import metrics
 from attitude_estimator.evaluation.lag import Lag, measure_lag
-from attitude_estimator.evaluation.peers import Treatment, run_peer
+from attitude_estimator.evaluation.peers import Treatment, run_peer, runs_9d
 
 AUTO = "auto"
 REFERENCE_KINDS = ("auto", "truth", "estimate")
@@ -86,6 +91,8 @@ class TrialResult:
         lag: the measured lag of the reference behind the gyro (``None``: no reference or
             not enough data).
         lag_removed: the shift applied to the reference, s (0: none).
+        mag_used: the magnetometer was fed to our estimator (and the 9D peers): scores
+            carry heading and total RMSE.
     """
 
     recording: Recording
@@ -97,6 +104,18 @@ class TrialResult:
     peer_scores: dict[str, metrics.TrialMetrics] = dataclasses.field(default_factory=dict)
     lag: Lag | None = None
     lag_removed: float = 0.0
+    mag_used: bool = False
+
+
+def magnetometer_input(recording: Recording, parameters: EstimatorParameters
+                       ) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(mag_stamps (K,) s, mag (K, 3) T)`` for ``estimate_batch``, or ``None`` (6D): the
+    recording has no magnetometer or ``parameters.use_mag`` is false."""
+    from attitude_estimator.evaluation.peers import mag_seconds
+
+    if recording.mag is None or not parameters.use_mag:
+        return None
+    return mag_seconds(recording), np.asarray(recording.mag, dtype=np.float64)
 
 
 def to_enu(estimate: np.ndarray, world_frame: str) -> np.ndarray:
@@ -148,21 +167,25 @@ def evaluate_recording(recording: Recording, parameters: EstimatorParameters,
     removed = lag_to_remove(recording, lag, reference_lag)
     if removed:
         recording = shift_reference(recording, removed)
+    mag = magnetometer_input(recording, parameters)
+    mag_stamps, field = mag if mag is not None else (None, None)
     start = time.perf_counter()
-    batch = estimate_batch(recording.stamps, recording.gyro, recording.accel, parameters)
+    batch = estimate_batch(recording.stamps, recording.gyro, recording.accel, parameters,
+                           mag_stamps, field)
     seconds = time.perf_counter() - start
     estimate = np.asarray(batch.quaternions, dtype=np.float64)
     enu = to_enu(estimate, parameters.world_frame)
     scored = recording.reference is not None
+    nine = mag is not None
     result = TrialResult(recording, estimate, enu,
-                         metrics.evaluate_trial(enu, recording) if scored else None, seconds,
-                         lag=lag, lag_removed=removed)
+                         metrics.evaluate_trial(enu, recording, nine) if scored else None,
+                         seconds, lag=lag, lag_removed=removed, mag_used=nine)
     treatment = Treatment.of(parameters)
     for name in peers:
-        result.peer_estimates[name] = run_peer(name, recording, treatment)
+        result.peer_estimates[name] = run_peer(name, recording, treatment, nine)
         if scored:
-            result.peer_scores[name] = metrics.evaluate_trial(result.peer_estimates[name],
-                                                              recording)
+            result.peer_scores[name] = metrics.evaluate_trial(
+                result.peer_estimates[name], recording, runs_9d(name, recording, nine))
     return result
 
 

@@ -1,4 +1,5 @@
-"""Capture the estimator's output (``/attitude``, ``imu/data``) to an estimates CSV or a bag.
+"""Capture the estimator's output (``/attitude``, ``imu/data``) to an estimates CSV or a bag,
+and its inputs (``imu/data_raw``, ``imu/mag``) to a bag the tools read back.
 
 Capture (needs ROS 2)::
 
@@ -10,7 +11,10 @@ exact: ``t`` = header stamp as ``sec.nanosec``, the quaternion sensor → world,
 w, x, y, z, full precision). ``attitude`` is a ``geometry_msgs/msg/QuaternionStamped``,
 ``imu/data`` a ``sensor_msgs/msg/Imu`` (its orientation). With several topics the first goes to
 ``OUTPUT.csv``, each further one to ``OUTPUT_<topic>.csv``. An ``OUTPUT`` not ending in ``.csv``
-is written as a rosbag2 MCAP bag (raw messages, bag time = receive time). Capture ends after
+is written as a rosbag2 MCAP bag (raw messages, bag time = receive time); only a bag takes the
+inputs too: ``--topics imu/data_raw imu/mag attitude`` records a drone's IMU and magnetometer
+beside the estimate, a bag that ``evaluate``, ``replay`` and ``--summarise`` read (the
+estimate as ``--reference-topic /attitude``). Capture ends after
 ``--count`` messages on the first topic, after ``--timeout`` s without any message (once one
 arrived), or on Ctrl-C / SIGTERM; with no message within ``--wait-timeout`` s it fails (exit 1).
 Subscriptions are reliable if every publisher of the topic is, else best effort (as
@@ -42,7 +46,12 @@ from attitude_estimator.data.recording import LoadError
 from attitude_estimator.data.ros_convention import quaternion_from_ros
 
 QUEUE_DEPTH = 100_000  # subscription history: nothing lost while the writer catches up
-TOPIC_TYPES = {"attitude": "geometry_msgs/msg/QuaternionStamped", "imu/data": "sensor_msgs/msg/Imu"}
+TOPIC_TYPES = {"attitude": "geometry_msgs/msg/QuaternionStamped", "imu/data": "sensor_msgs/msg/Imu",
+               "imu/data_raw": "sensor_msgs/msg/Imu",
+               "imu/mag": "sensor_msgs/msg/MagneticField"}
+"""What can be captured (relative names, remappable with ``--ros-args -r``)."""
+ORIENTATION_TOPICS = ("attitude", "imu/data")
+"""The topics an estimates CSV can hold (they carry an orientation)."""
 
 
 class CaptureError(Exception):
@@ -64,7 +73,8 @@ def capture(output: str | Path, topics: list[str], count: int | None, timeout: f
 
     Args:
         output: CSV file, or a bag folder if it does not end in ``.csv``.
-        topics: topics to subscribe to (``attitude``, ``imu/data``).
+        topics: topics to subscribe to (:data:`TOPIC_TYPES`; into a CSV only
+            :data:`ORIENTATION_TOPICS`).
         count: stop after this many messages on the first topic (``None``: no limit).
         timeout: stop after this long without any message once one arrived, s.
         wait_timeout: fail if no message arrived within this long, s.
@@ -85,6 +95,10 @@ def capture(output: str | Path, topics: list[str], count: int | None, timeout: f
     unknown = [t for t in topics if t.strip("/") not in TOPIC_TYPES]
     if unknown:
         raise CaptureError(f"cannot capture {', '.join(unknown)} (known: {', '.join(TOPIC_TYPES)})")
+    inputs = [t for t in topics if t.strip("/") not in ORIENTATION_TOPICS]
+    if inputs and output.suffix == ".csv":
+        raise CaptureError(f"{', '.join(inputs)} carry no orientation: capture them into a "
+                           "bag (an OUTPUT not ending in .csv)")
     types = {t: TOPIC_TYPES[t.strip("/")] for t in topics}
     output.parent.mkdir(parents=True, exist_ok=True)
     stopping: list[bool] = []
@@ -195,12 +209,16 @@ def main(argv: list[str] | None = None) -> int:
                     "(or a bag), or summarise one against a bag.",
         epilog="examples:\n"
                "  python -m attitude_estimator.ros.capture out/attitude.csv --count 17143\n"
+               "  python -m attitude_estimator.ros.capture out/flight --topics imu/data_raw "
+               "imu/mag attitude\n"
                "  python -m attitude_estimator.ros.capture out/attitude.csv --summarise "
                "bags/broad_09_breaks_clip --plot out/attitude.png",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("output", help="CSV file (or bag folder if not ending in .csv)")
-    parser.add_argument("--topics", nargs="+", default=["attitude"], help="default: attitude")
+    parser.add_argument("--topics", nargs="+", default=["attitude"],
+                        help=f"of {', '.join(TOPIC_TYPES)} (default: attitude; the inputs "
+                             "only into a bag)")
     parser.add_argument("--count", type=int, help="stop after N messages on the first topic")
     parser.add_argument("--timeout", type=float, default=5.0,
                         help="stop after T s without messages (default 5)")

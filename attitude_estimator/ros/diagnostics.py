@@ -10,9 +10,12 @@ Three ``diagnostic_msgs/DiagnosticStatus`` entries, all with ``hardware_id`` = t
   first:
 
   * ERROR — messages of another IMU (``frame_id``) on the topic were rejected in the window
-    (two sources on one topic); more than ``degradation_threshold`` re-initialisations
-    (time reset, gap, gross-error re-alignment, source switch) in the window; every message
-    of the last period was rejected (nothing published);
+    (two sources on one topic); more than ``degradation_threshold`` stamp outliers while the
+    topic has several publishers (two drivers with one ``frame_id`` on different clocks: the
+    stamp gate keeps one stream, the other's samples are outliers); more than
+    ``degradation_threshold`` re-initialisations (time reset, gap, gross-error re-alignment,
+    source switch) in the window; every message of the last period was rejected (nothing
+    published);
   * WARN — no message yet, or none for more than ``stale_input_timeout`` s; more than
     ``degradation_threshold`` rejected messages (held stamps that turned out to be outliers
     included, held ones not) or degraded samples (gyro only, gyro saturated) in the window.
@@ -140,6 +143,12 @@ def input_problems(s: DiagnosticsSnapshot) -> list[tuple[bytes, str]]:
         problems.append((ERROR, f"two IMU sources on {s.topic}: {others} messages of "
                          f"{', '.join(repr(f) for f in s.other_frames) or 'another frame'} "
                          f"rejected {window}, using only '{s.frame_id}' ({choose})"))
+    outliers = w.get("stamp_outlier", 0)
+    if outliers > s.threshold and s.publishers > 1:
+        problems.append((ERROR, f"two IMU sources on {s.topic} with the same frame_id? "
+                         f"{outliers} messages stamped off the stream dropped {window} "
+                         f"({s.publishers} publishers on the topic, clocks differ): give each "
+                         "IMU its own frame_id or topic"))
     n, which = _breakdown(w, REINITIALISATIONS)
     if n > s.threshold:
         text = f"{n} filter re-initialisations {window} ({which}): attitude not trustworthy"

@@ -10,8 +10,9 @@ What it waits on and how each entity is served:
     :attr:`~.node.AttitudeEstimatorNode.raw_handlers` (``imu/data_raw``, ``imu/mag``): after
     each wake-up every queued message is taken as bytes and handed to its handler, the same
     function the subscription callback is, so outputs are identical to the plain executor
-    path for the IMU alone; when several inputs have messages queued they are handed over in
-    header stamp order (IMU first on equal stamps, as the offline tools feed them);
+    path; the inputs are taken in the node's order, magnetometer first (the estimator holds
+    each magnetometer sample until the IMU stream passes its stamp, so the order of arrival
+    does not change the result);
   * any other subscription (the TimeSource's ``/clock`` with ``use_sim_time``): taken
     directly too, and its callback called as the executor would (with the message, or with
     message and info); it must be a plain function (a coroutine raises ``TypeError``);
@@ -22,17 +23,23 @@ What it waits on and how each entity is served:
   ~0.5 ms per call, the poll ~10 µs). Trade-off: the diagnostics timer and parameter requests
   are served up to ``period`` late; a smaller period costs more idle CPU.
 
-Subscriptions are served as soon as they wake the loop, unless ``min_wake_interval`` > 0: then
-the loop sleeps after a wake-up that took messages until that interval has passed since the
-wake-up began, so messages arrive in batches (less CPU per message at high rates, up to that
-much added latency).
+Subscriptions are served as soon as they wake the loop, unless ``min_wake_interval`` > 0 and
+the last wake-up that took messages began less than that interval ago: then the loop sleeps
+until it has passed and takes everything queued meanwhile. So wake-ups that take messages are
+at least ``min_wake_interval`` apart: a stream slower than ``1 / min_wake_interval`` is served
+exactly as with 0 (no sleep, no added latency), a faster one in batches (each wake-up costs
+~20 µs in ``rcl_wait`` alone plus the context switches; a batch shares them), each message
+delayed by less than the interval.
+
+Context shutdown is noticed through ``Context.on_shutdown`` (a flag read after every wait)
+instead of ``Context.ok()`` per wake-up (2.9 µs a call, measured); ``ok()`` is still asked
+before each poll of the executor's entities.
 """
 
 from __future__ import annotations
 
 import contextlib
 import inspect
-import struct
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -50,17 +57,6 @@ from rclpy.subscription import Subscription
 
 if TYPE_CHECKING:
     from attitude_estimator.ros.node import AttitudeEstimatorNode
-
-_STAMP = struct.Struct("<iI")
-
-
-def _stamp_key(buf: bytes) -> tuple[int, int]:
-    """``(sec, nanosec)`` of a little-endian message starting with a header (ordering only)."""
-    try:
-        return _STAMP.unpack_from(buf, 4)
-    except struct.error:
-        return (0, 0)
-
 
 MAX_EXECUTOR_CALLBACKS = 16
 """Executor callbacks run per poll at most: a steady IMU stream must not starve."""
@@ -88,6 +84,10 @@ class FastLoop:
             min_wake_interval = node.get_parameter("min_wake_interval").value
         self._period_ns = int(period * 1e9)
         self._min_wake_interval = float(min_wake_interval)
+        self._interval_ns = int(self._min_wake_interval * 1e9)
+        self._last_take_ns = -self._interval_ns  # monotonic ns, start of the last taking wake-up
+        self._shut_down = not self._context.ok()
+        self._context.on_shutdown(self._on_context_shutdown)  # weak: gone with the loop
         self.wake_ups = 0
         self.messages_taken = 0
         self.executor_polls = 0
@@ -158,34 +158,21 @@ class FastLoop:
                     or ws.get_ready_entities("guard_condition")
                     or any(w.is_ready(ws) for w in self._waitables))
 
+    def _on_context_shutdown(self) -> None:
+        """``Context.on_shutdown`` callback (under the context's lock: a flag only)."""
+        self._shut_down = True
+
     def _take_raw(self) -> int:
-        """Take every queued message of the raw subscriptions and hand it to its handler;
-        returns how many. The first one (the IMU) is served in arrival order, unless another
-        input (the magnetometer) has messages queued too: then all are merged in header stamp
-        order, IMU first on equal stamps, as the offline tools feed them (taken one
-        subscription after the other after a stall, the IMU would run ahead of the
-        magnetometer samples, which the estimator would then drop as stale)."""
-        if not self._raw:
-            return 0
-        (handle, msg_type, handler), *others = self._raw
-        queued = []
-        for rank, (other, other_type, other_handler) in enumerate(others, start=1):
-            take = other.take_message
-            while (message := take(other_type, True)) is not None:
-                queued.append((rank, other_handler, message[0]))
-        take = handle.take_message
-        if not queued:
-            taken = 0
+        """Take every queued message of the raw subscriptions, one subscription after the
+        other in the node's order (the magnetometer before the IMU, as an executor serves
+        them), and hand each to its handler; returns how many."""
+        taken = 0
+        for handle, msg_type, handler in self._raw:
+            take = handle.take_message
             while (message := take(msg_type, True)) is not None:
                 handler(message[0])
                 taken += 1
-            return taken
-        while (message := take(msg_type, True)) is not None:
-            queued.append((0, handler, message[0]))
-        queued.sort(key=lambda q: (_stamp_key(q[2]), q[0]))
-        for _, queued_handler, buf in queued:
-            queued_handler(buf)
-        return len(queued)
+        return taken
 
     def _take_direct(self) -> bool:
         """Take every queued message of the non-raw subscriptions and call their callbacks
@@ -208,8 +195,10 @@ class FastLoop:
 
     # ------------------------------------------------------------------ loop
     def spin_once(self, timeout_sec: float) -> int:
-        """Wait ≤ ``timeout_sec`` s on the subscriptions, take every queued message, poll the
-        executor's entities when due. Returns the number of raw messages taken directly."""
+        """Wait ≤ ``timeout_sec`` s on the subscriptions (then, with ``min_wake_interval``, sleep
+        until it has passed since the last wake-up that took messages), take every queued
+        message, poll the executor's entities when due. Returns the number of raw messages
+        taken directly."""
         ws = self._wait_set
         handles = self._subscription_handles
         taken = entered = 0
@@ -229,6 +218,12 @@ class FastLoop:
             for handle in self._guard_handles:
                 ws.add_guard_condition(handle)
             ws.wait(int(timeout_sec * 1e9))
+            if self._interval_ns:  # at most one taking wake-up per min_wake_interval
+                now = time.monotonic_ns()
+                not_before = self._last_take_ns + self._interval_ns
+                if now < not_before and not self._stop_requested:
+                    time.sleep((not_before - now) * 1e-9)
+                    now = not_before
             taken = self._take_raw()
             took_other = bool(self._direct) and self._take_direct()
         finally:
@@ -237,10 +232,15 @@ class FastLoop:
         if taken:
             self.wake_ups += 1
             self.messages_taken += taken
-        if self._stop_requested or not self._context.ok():
+            if self._interval_ns:
+                self._last_take_ns = now
+        if self._stop_requested or self._shut_down:
             return taken
         now = time.monotonic_ns()
         if now >= self._next_poll_ns:
+            if not self._context.ok():  # shut down without on_shutdown (belt and braces)
+                self._shut_down = True
+                return taken
             self._next_poll_ns = now + self._period_ns
             self._poll_executor()
         elif took_other:  # a callback may have created or destroyed entities
@@ -276,12 +276,10 @@ class FastLoop:
 
     def spin(self) -> None:
         """Run until :meth:`request_stop` or the context shuts down."""
-        interval = self._min_wake_interval
-        while not self._stop_requested and self._context.ok():
-            woke = time.monotonic()
-            wait_ns = max(self._next_poll_ns - time.monotonic_ns(), 0)
-            if self.spin_once(wait_ns * 1e-9) and interval > 0.0:
-                time.sleep(max(woke + interval - time.monotonic(), 0.0))  # batch the next ones
+        spin_once = self.spin_once
+        monotonic_ns = time.monotonic_ns
+        while not self._stop_requested and not self._shut_down:
+            spin_once(max(self._next_poll_ns - monotonic_ns(), 0) * 1e-9)
 
     def destroy(self) -> None:
         """Release the wait sets and the guard conditions (before the node / context);

@@ -8,6 +8,11 @@ stamp and judges it (:class:`~.outcome.MagOutcome`); the node itself rejects wha
 decode (``mag_malformed``) and stamps that are no valid ROS time (``mag_invalid_stamp``).
 Samples are never waited for: without any the estimator is the 6D one, bit for bit. The
 subscription exists whatever ``use_mag`` says, so it can be switched at runtime.
+
+Live equals offline bit for bit: the estimator itself holds each sample until the IMU stream
+passes its stamp by ``mag_hold`` (:mod:`~attitude_estimator.core.heading`), so it does not
+matter which of the two subscriptions the executor serves first, nor whether the sample
+arrives a little before or after the IMU message stamped like it.
 """
 
 from __future__ import annotations

@@ -55,7 +55,7 @@ from attitude_estimator.ros.diagnostics import (
     diagnostics_array,
     std_dev_deg,
 )
-from attitude_estimator.ros.imu_output import ImuOutput
+from attitude_estimator.ros.imu_output import ImuOutput, raw_publish
 from attitude_estimator.ros.mag_input import MagInput
 from attitude_estimator.ros.node_parameters import (
     declare_parameters,
@@ -116,7 +116,6 @@ class AttitudeEstimatorNode(Node):
         self._decimation: int = self._value("publish_decimation")
         self._since_publish = self._decimation - 1  # publish the very first estimate
         self._stale_timeout: float = self._value("stale_input_timeout")  # s
-        self._set_yaw_offset(self._value("yaw_offset"))
         self._threshold: int = self._value("degradation_threshold")
         self._window = EventWindow(self._value("degradation_window"))
         self._lock = SourceLock(self._value("expected_frame_id"), self._value("source_timeout"))
@@ -137,11 +136,14 @@ class AttitudeEstimatorNode(Node):
             durability=qos_profile_sensor_data.durability,
         )
         self._raw_handlers: dict[Subscription, Callable[[bytes], None]] = {}
-        self.subscription = self._create_raw_subscription(
-            Imu, "imu/data_raw", self.process_imu_bytes, qos)
+        # the magnetometer first (an executor and FastLoop serve ready subscriptions in this
+        # order); either order gives the offline result: the estimator holds each sample
+        # until the IMU stream passes its stamp by mag_hold (core/heading.py)
         self.mag_input = MagInput(self.estimator, self._log.warn)
         self.mag_subscription = self._create_raw_subscription(
             MagneticField, "imu/mag", self.mag_input.process, qos)
+        self.subscription = self._create_raw_subscription(
+            Imu, "imu/data_raw", self.process_imu_bytes, qos)
         self._output_qos = QoSProfile(depth=self._value("attitude_qos_depth"),
                                       reliability=ReliabilityPolicy.RELIABLE)
         self.attitude_publisher = self.create_publisher(
@@ -241,9 +243,6 @@ class AttitudeEstimatorNode(Node):
             return
         self._since_publish = 0
         x, y, z, w = quaternion_to_ros(est.quaternion)
-        c, s_ = self._yaw
-        if s_:  # yaw_offset: R_z ⊗ q
-            x, y, z, w = c * x - s_ * y, c * y + s_ * x, c * z + s_ * w, c * w - s_ * z
         if not abs(w * w + x * x + y * y + z * z - 1.0) <= UNIT_TOLERANCE:  # NaN fails too
             counts["invalid_output"] += 1
             self._log.warn("invalid_output", f"estimate (x, y, z, w) = {(x, y, z, w)} is "
@@ -255,12 +254,23 @@ class AttitudeEstimatorNode(Node):
         else:
             out = codec.encode_quaternion_stamped(sec, nanosec, override or frame_name(key),
                                                   x, y, z, w)
-        self.attitude_publisher.publish(out)
+        self._publish_attitude(out)
         counts["published"] += 1
         if self.imu_output is not None:
             self.imu_output.publish(buf, header_end, stamp, (x, y, z, w), override)
         if self._tf is not None:
             self._tf.publish(sec, nanosec, override or frame_name(key), (x, y, z, w))
+
+    @property
+    def attitude_publisher(self) -> Any:
+        """The ``attitude`` publisher; assigning one (a test's recorder) also routes the hot
+        path's publishing through it (:func:`.imu_output.raw_publish`)."""
+        return self._attitude_publisher
+
+    @attitude_publisher.setter
+    def attitude_publisher(self, publisher: Any) -> None:
+        self._attitude_publisher = publisher
+        self._publish_attitude = raw_publish(publisher)
 
     def _set_publish_imu(self, on: bool) -> None:
         """Create or destroy the ``imu/data`` output (:mod:`.imu_output`)."""
@@ -277,9 +287,6 @@ class AttitudeEstimatorNode(Node):
         self.get_logger().warn(
             f"IMU source switched to frame_id '{frame_name(key)}': the locked one was silent "
             f"for more than source_timeout ({self._lock.timeout:g} s); filter reset")
-
-    def _set_yaw_offset(self, yaw: float) -> None:
-        self._yaw = (math.cos(0.5 * yaw), math.sin(0.5 * yaw))  # of R_z(yaw_offset)
 
     # ------------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
@@ -393,8 +400,6 @@ class AttitudeEstimatorNode(Node):
         elif name == "orientation_stddev" and self.imu_output is not None:
             self.imu_output.stddev = value
             self.imu_output.restart()
-        elif name == "yaw_offset":
-            self._set_yaw_offset(value)
         elif name == "degradation_window":
             self._window.window = value
         elif name == "degradation_threshold":

@@ -46,11 +46,6 @@ NODE_PARAMETERS: tuple[NodeParameter, ...] = (
                   "to the filter's attitude standard deviation on each axis of imu/data's "
                   "orientation_covariance (a floor for model errors the filter does not "
                   "know of); 0 = the filter's covariance alone", "rad", 0.0, math.pi),
-    NodeParameter("yaw_offset", 0.0, "imu_filter_madgwick's name: rotation about the world z "
-                  "axis (up in ENU, down in NED) applied to every published orientation, q_out "
-                  "= R_z(yaw_offset) ⊗ q (e.g. the known initial heading: the 6D heading starts "
-                  "at 0); not applied by the offline tools", "rad", -2.0 * math.pi,
-                  2.0 * math.pi),
     NodeParameter("publish_decimation", 1, "Publish every n-th accepted estimate (1 = all); "
                   "the filter still uses every sample", "", 1, 10000),
     NodeParameter("expected_frame_id", "", "frame_id of the one IMU to use; messages of any "
@@ -90,11 +85,13 @@ NODE_PARAMETERS: tuple[NodeParameter, ...] = (
                   "= quicker parameter/diagnostic response, more idle CPU; subscriptions "
                   "(imu/data_raw, imu/mag, /clock with use_sim_time) are waited on and served "
                   "on arrival", "s", 0.001, 1.0, read_only=True),
-    NodeParameter("min_wake_interval", 0.0, "Fast loop of the console script only: minimum "
-                  "time between "
-                  "wake-ups. > 0 batches IMU messages (less CPU per message at high rates) and "
-                  "adds up to this much latency; 0 = process every message on arrival", "s",
-                  0.0, 0.05, read_only=True),
+    NodeParameter("min_wake_interval", 0.002, "Fast loop of the console script only: "
+                  "minimum time between wake-ups that take messages. Inputs slower than "
+                  "1/min_wake_interval are processed on arrival; faster ones in batches (each "
+                  "wake-up costs ~20 µs in rcl_wait plus context switches; a batch shares it), "
+                  "each message delayed by less than this: at 2 ms, IMUs up to 500 Hz are "
+                  "unaffected, 1 kHz goes in pairs, 4 kHz in batches of 8; 0 = every message "
+                  "on arrival", "s", 0.0, 0.05, read_only=True),
 )
 
 UNUSED_HINTS: dict[str, str] = {

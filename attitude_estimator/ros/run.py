@@ -1,10 +1,11 @@
 """The ``attitude_estimator`` console script: start-up, signals, one-line errors, exit status.
 
-This module imports nothing heavy at first: SIGINT and SIGTERM handlers are installed before
-rclpy, numpy and filterpy are imported (≈ 1 s), so a signal at any moment ends the process
-cleanly:
+This module imports nothing heavy at first: SIGINT and SIGTERM handlers are installed as its
+first statements, when it runs as the console script (or ``python -m``), and again by
+:func:`main` before rclpy, numpy and filterpy are imported (≈ 1 s), so a signal at any moment
+after CPython's own start-up (≈ 40 ms, see the README) ends the process cleanly:
 
-* during those imports: the import is abandoned, exit status 0, no traceback;
+* before :func:`main` runs, or during those imports: exit status 0, no traceback;
 * while the node starts or runs: the fast loop is asked to stop (it returns within
   ``executor_period``), the node is destroyed and rclpy shut down on this thread, exit 0;
 * any later signal (Ctrl-C under a launch file often delivers two, a few ms apart) is
@@ -25,10 +26,26 @@ stderr and exit with status 1.
 
 from __future__ import annotations
 
-import re
 import signal
 import sys
-from collections.abc import Callable
+
+EARLY_SIGNALS: list[int] = []
+"""Signals that came after this module started loading and before :func:`main` ran."""
+
+
+def _early_stop(signum: int, frame: object) -> None:
+    EARLY_SIGNALS.append(signum)
+
+
+if __name__ == "__main__" or sys.argv[0].rsplit("/", 1)[-1] == "attitude_estimator":
+    # the console script (or python -m): from here on a signal is a stop request, not a
+    # KeyboardInterrupt traceback out of the next import (before this line, CPython's own
+    # start-up and the package's two __init__ files run: ≈ 40 ms in which it still is)
+    for _signal in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(_signal, _early_stop)
+
+import re  # noqa: E402
+from collections.abc import Callable  # noqa: E402
 
 USAGE = """\
 usage: attitude_estimator [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r FROM:=TO ...]]
@@ -90,6 +107,8 @@ def main(args: list[str] | None = None) -> int:
     try:
         for sig in SIGNALS:
             signal.signal(sig, stop)
+        if EARLY_SIGNALS:  # a stop request while this module was still loading
+            return _ignore_signals(0)
         own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
         if "-h" in own or "--help" in own:
             print(USAGE, end="")

@@ -14,6 +14,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from attitude_estimator.ros.node_parameters import NODE_PARAMETERS
+
+DEFAULT_FIXED_FRAME = next(p.default for p in NODE_PARAMETERS if p.name == "fixed_frame")
+"""``fixed_frame``'s default: given as is (the installed params file lists every parameter
+with its default), it is no sign that TF was wanted, so it is not warned about."""
+
 TF2_MISSING = ("publish_tf, fixed_frame: tf2_ros is not importable here ({error}); no TF is "
                "published. tf2_ros comes with an apt ROS 2 install (ros-jazzy-tf2-ros), not "
                "with the PyPI wheels; attitude and imu/data carry the same orientation")
@@ -46,9 +52,10 @@ class TfPublisher:
 def make_tf_publisher(node: Any, publish_tf: bool, fixed_frame: str, fixed_frame_given: bool,
                       warn: Callable[[str], None]) -> TfPublisher | None:
     """A :class:`TfPublisher` if ``publish_tf`` and tf2_ros imports; otherwise None, after
-    ``warn``-ing once why when TF was asked for (or ``fixed_frame`` given without it)."""
+    ``warn``-ing once why when TF was asked for (or a ``fixed_frame`` other than the default
+    given without it)."""
     if not publish_tf:
-        if fixed_frame_given:
+        if fixed_frame_given and fixed_frame != DEFAULT_FIXED_FRAME:
             warn(FIXED_FRAME_UNUSED)
         return None
     try:
