@@ -164,8 +164,14 @@ def test_expected_frame_id_selects_the_source(rig: Rig) -> None:
     assert {m.header.frame_id for m in rig.attitudes} == {b_frame}
     assert all(is_finite_unit(m) for m in rig.attitudes)
     assert abs(inclination_deg(rig.attitudes[-1]) - 90.0) < 1.0  # B's own attitude
-    values = {kv.key: kv.value for kv in status.values}
-    assert int(values["rejected: other_source"]) >= 0.9 * 2.5 * RATE_HZ
+    assert status.level == ERROR
+
+    def other_source() -> int:  # the latest status's count: statuses lag by up to a period
+        latest = latest_input(rig)
+        values = {kv.key: kv.value for kv in latest.values} if latest else {}
+        return int(values.get("rejected: other_source", 0))
+
+    assert rig.wait_for(lambda: other_source() >= 0.9 * 2.5 * RATE_HZ, 10.0), other_source()
 
 
 # ------------------------------------------------------------------------ degradation
