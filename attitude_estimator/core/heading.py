@@ -157,7 +157,7 @@ class HeadingFusion:
             return self._mag_decided(MagOutcome.NON_FINITE, sequence)
         if stamp <= 0.0:
             return self._mag_decided(MagOutcome.ZERO_STAMP if stamp == 0.0
-                                    else MagOutcome.INVALID_STAMP, sequence)
+                                     else MagOutcome.INVALID_STAMP, sequence)
         if mx == 0.0 and my == 0.0 and mz == 0.0:
             return self._mag_decided(MagOutcome.ZERO, sequence)
         bx, by, bz = self._mag_bias

@@ -82,7 +82,7 @@ def level_low_pass(magnitude: float) -> LowPass:
 
 
 def low_pass_step(state: LowPass | None, k: float, averaging: bool,
-                  x: float, y: float, z: float, feedback: float = 1.0) -> LowPass:
+                  x: float, y: float, z: float, feedback: float) -> LowPass:
     """One step ``s₁ += k (u − s₂ − κ (s₁ − s₂))``, ``s₂ += k (s₁ − s₂)`` of the low-pass.
 
     ``k = Δt / τ_stage`` (clipped to 1), ``κ = feedback = 2ζ − 1``: ``κ = 1`` is two cascaded

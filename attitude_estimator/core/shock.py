@@ -52,10 +52,11 @@ class ShockEpisodes:
         self._reference = (0.0, 0.0, 0.0)
 
     def step(self, shock: bool, awx: float, awy: float, awz: float, dt: float, k: float,
-             averaging: bool, gx: float, gy: float, gz: float, feedback: float = 1.0) -> None:
+             averaging: bool, gx: float, gy: float, gz: float, feedback: float) -> None:
         """One sample while ``shock`` or an episode is open: world-frame specific force
-        ``a_w`` (m/s²), ``dt`` (s), the low-pass gain ``k`` / ``averaging`` of this sample and
-        the low-passed gravity ``(gx, gy, gz)`` after it (the episode reference when it opens)."""
+        ``a_w`` (m/s²), ``dt`` (s), the low-pass gain ``k`` / ``averaging`` / ``feedback`` κ of
+        this sample (:func:`.interval.low_pass_step`) and the low-passed gravity ``(gx, gy,
+        gz)`` after it (the episode reference when it opens)."""
         if not self.in_episode:
             self.in_episode = True
             self._velocity = (0.0, 0.0, 0.0)
@@ -90,8 +91,9 @@ class ShockEpisodes:
                 self.episode = None
         self.hold = self.in_episode and v2 >= self._sustained_v2
 
-    def decay(self, k: float, averaging: bool, feedback: float = 1.0) -> None:
-        """Let the rejected response decay like the low-pass (call while it exists)."""
+    def decay(self, k: float, averaging: bool, feedback: float) -> None:
+        """Let the rejected response decay like the low-pass (same ``k``, ``averaging`` and
+        ``feedback`` κ; call while it exists)."""
         d = self.rejected = low_pass_step(self.rejected, k, averaging, 0.0, 0.0, 0.0, feedback)
         if (d.x1 * d.x1 + d.y1 * d.y1 + d.z1 * d.z1 + d.x2 * d.x2 + d.y2 * d.y2
                 + d.z2 * d.z2) < DECAYED:

@@ -72,11 +72,11 @@ from attitude_estimator.data.progress import counting, progress_bar
 from attitude_estimator.data.recording import LoadError, Recording
 from attitude_estimator.data.ros_convention import (
     NANOSECONDS_PER_SECOND,
+    nanoseconds_to_seconds,
     nanoseconds_to_stamp,
     quaternion_to_ros,
     seconds_to_stamp,
     stamp_to_nanoseconds,
-    stamp_to_seconds,
 )
 
 WORLD_FRAME = "world"
@@ -98,7 +98,7 @@ def on_bag_clock(recording: Recording) -> Recording:
     stamps_ns = np.array(
         [stamp_to_nanoseconds(*seconds_to_stamp(FLOAT_TIME_OFFSET + float(t)))
          for t in recording.stamps], dtype=np.int64)
-    stamps = np.array([stamp_to_seconds(*nanoseconds_to_stamp(t)) for t in stamps_ns])
+    stamps = np.array(nanoseconds_to_seconds(stamps_ns))
     return dataclasses.replace(recording, stamps=stamps, stamps_ns=stamps_ns)
 
 

@@ -36,7 +36,7 @@ import numpy as np
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.data.recording import LoadError, Recording, nominal_rate
 from attitude_estimator.data.reference import interpolate_reference
-from attitude_estimator.data.ros_convention import nanoseconds_to_stamp, stamp_to_seconds
+from attitude_estimator.data.ros_convention import nanoseconds_to_seconds
 
 SUFFIXES = (".ulg",)
 GYRO_NOISE = 0.015  # rad/s, EKF2_GYR_NOISE default
@@ -187,8 +187,7 @@ def load_px4(path: str | Path) -> Recording:
     if not ok.any():
         raise LoadError(f"{path}: sensor_combined has no valid sample")
     stamps_ns = imu["timestamp"][ok].astype(np.int64) * NANOSECONDS_PER_MICROSECOND
-    stamps = np.asarray([stamp_to_seconds(*nanoseconds_to_stamp(t)) for t in stamps_ns],
-                        dtype=np.float64)
+    stamps = np.asarray(nanoseconds_to_seconds(stamps_ns), dtype=np.float64)
     params = ulog.initial_parameters
     gyro_noise = float(params.get("EKF2_GYR_NOISE", GYRO_NOISE))
     accel_noise = float(params.get("EKF2_ACC_NOISE", ACCEL_NOISE))

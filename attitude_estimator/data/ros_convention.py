@@ -10,7 +10,7 @@ Imports neither rclpy nor numpy: plain tuples in, plain tuples out.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
 
@@ -43,6 +43,13 @@ def nanoseconds_to_stamp(nanoseconds: int) -> tuple[int, int]:
     """Integer nanoseconds (as rosbag2 stores them) → ``(sec, nanosec)``."""
     sec, nanosec = divmod(int(nanoseconds), NANOSECONDS_PER_SECOND)
     return int(sec), int(nanosec)
+
+
+def nanoseconds_to_seconds(stamps_ns: Iterable[int]) -> list[float]:
+    """Integer-nanosecond stamps (rosbag2, ULog) → float seconds, each exactly as the node
+    computes it from the message's ``(sec, nanosec)``: ``stamp_to_seconds`` of
+    ``nanoseconds_to_stamp``."""
+    return [stamp_to_seconds(*nanoseconds_to_stamp(t)) for t in stamps_ns]
 
 
 def stamp_to_nanoseconds(sec: int, nanosec: int) -> int:

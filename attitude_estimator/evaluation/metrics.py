@@ -71,29 +71,38 @@ def error_quaternion(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return e
 
 
+def _inclination(e: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        return 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
+
+
+def _heading(e: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 2.0 * np.arctan(np.abs(e[:, 3] / e[:, 0]))
+
+
+def _total(e: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        return 2.0 * np.arccos(np.clip(np.abs(e[:, 0]), 0.0, 1.0))
+
+
 def inclination_error(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Per-sample inclination error, rad: ``2·arccos(clip(√(e_w² + e_z²), 0, 1))`` of
     :func:`error_quaternion`; (N,) in [0, π], NaN where either row is missing."""
-    e = error_quaternion(estimate, reference)
-    with np.errstate(invalid="ignore"):
-        return 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
+    return _inclination(error_quaternion(estimate, reference))
 
 
 def heading_error(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Per-sample heading error, rad: ``2·arctan(|e_z / e_w|)`` of :func:`error_quaternion`
     (no heading alignment: module doc); (N,) in [0, π] (π where ``e_w = 0``), NaN where
     either row is missing."""
-    e = error_quaternion(estimate, reference)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return 2.0 * np.arctan(np.abs(e[:, 3] / e[:, 0]))
+    return _heading(error_quaternion(estimate, reference))
 
 
 def total_error(estimate: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Per-sample total error, rad: ``2·arccos(clip(|e_w|, 0, 1))`` of
     :func:`error_quaternion`, the whole rotation angle; (N,) in [0, π], NaN where missing."""
-    e = error_quaternion(estimate, reference)
-    with np.errstate(invalid="ignore"):
-        return 2.0 * np.arccos(np.clip(np.abs(e[:, 0]), 0.0, 1.0))
+    return _total(error_quaternion(estimate, reference))
 
 
 def roll_pitch_difference(
@@ -182,7 +191,8 @@ def evaluate_trial(estimate: np.ndarray, recording: Recording, heading: bool = F
             f"{recording.name}: estimate {estimate.shape} vs reference {recording.reference.shape}"
         )
     mask = score_mask(recording)
-    error = inclination_error(estimate, recording.reference)
+    e = error_quaternion(estimate, recording.reference)  # once, for every metric below
+    error = _inclination(e)
     scored = mask & np.isfinite(error)
     result = TrialMetrics(
         inclination_rmse_deg=float(np.degrees(rms(error, mask))),
@@ -191,10 +201,8 @@ def evaluate_trial(estimate: np.ndarray, recording: Recording, heading: bool = F
         coverage=float(scored.sum() / max(int(mask.sum()), 1)),
     )
     if heading:
-        result.heading_rmse_deg = float(np.degrees(rms(
-            heading_error(estimate, recording.reference), mask)))
-        result.total_rmse_deg = float(np.degrees(rms(
-            total_error(estimate, recording.reference), mask)))
+        result.heading_rmse_deg = float(np.degrees(rms(_heading(e), mask)))
+        result.total_rmse_deg = float(np.degrees(rms(_total(e), mask)))
     if recording.reference_is_estimate:
         d_roll, d_pitch = roll_pitch_difference(estimate, recording.reference)
         both = np.concatenate([d_roll[mask], d_pitch[mask]])

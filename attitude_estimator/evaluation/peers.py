@@ -54,6 +54,7 @@ import numpy as np
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.data.recording import Recording
+from attitude_estimator.data.ros_convention import nanoseconds_to_seconds
 
 STANDARD_GRAVITY = 9.80665  # m/s², to turn specific force into g for Fusion
 
@@ -274,12 +275,12 @@ The others stay 6D."""
 
 def mag_seconds(recording: Recording) -> np.ndarray:
     """(K,) magnetometer stamps, s: ``recording.stamps`` when sampled with the IMU, else
-    ``stamp_to_seconds`` of ``mag_stamps_ns`` (what ``evaluate`` gives ``estimate_batch``)."""
+    ``mag_stamps_ns`` converted as the node converts stamps (what ``evaluate`` gives
+    ``estimate_batch``)."""
     if recording.mag_stamps_ns is None:
         return np.asarray(recording.stamps, dtype=np.float64)
-    ns = np.asarray(recording.mag_stamps_ns, dtype=np.int64)
-    sec, nanosec = np.divmod(ns, 1_000_000_000)
-    return sec.astype(np.float64) + nanosec * 1e-9  # ros_convention.stamp_to_seconds
+    return np.asarray(nanoseconds_to_seconds(int(t) for t in recording.mag_stamps_ns),
+                      dtype=np.float64)
 
 
 def magnetometer_rows(fed_stamps: np.ndarray, mag_stamps: np.ndarray, mag: np.ndarray

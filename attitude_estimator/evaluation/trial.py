@@ -41,7 +41,7 @@ from attitude_estimator.data.recording import ESTIMATE_KINDS, Recording
 from attitude_estimator.data.reference import shift_reference
 from attitude_estimator.evaluation import metrics
 from attitude_estimator.evaluation.lag import Lag, measure_lag
-from attitude_estimator.evaluation.peers import Treatment, run_peer, runs_9d
+from attitude_estimator.evaluation.peers import Treatment, mag_seconds, run_peer, runs_9d
 
 AUTO = "auto"
 REFERENCE_KINDS = ("auto", "truth", "estimate")
@@ -111,8 +111,6 @@ def magnetometer_input(recording: Recording, parameters: EstimatorParameters
                        ) -> tuple[np.ndarray, np.ndarray] | None:
     """``(mag_stamps (K,) s, mag (K, 3) T)`` for ``estimate_batch``, or ``None`` (6D): the
     recording has no magnetometer or ``parameters.use_mag`` is false."""
-    from attitude_estimator.evaluation.peers import mag_seconds
-
     if recording.mag is None or not parameters.use_mag:
         return None
     return mag_seconds(recording), np.asarray(recording.mag, dtype=np.float64)

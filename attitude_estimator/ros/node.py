@@ -151,7 +151,7 @@ class AttitudeEstimatorNode(Node):
         self.imu_output: ImuOutput | None = None
         self._set_publish_imu(self._value("publish_imu"))
         self._tf = make_tf_publisher(self, self._value("publish_tf"), self._value("fixed_frame"),
-                                     "fixed_frame" in overrides, self.get_logger().warn)
+                                     self.get_logger().warn)
 
         # diagnostics on the steady clock: with use_sim_time the ROS clock stands still
         # until /clock arrives

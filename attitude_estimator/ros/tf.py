@@ -49,13 +49,13 @@ class TfPublisher:
         self._broadcaster.sendTransform(t)
 
 
-def make_tf_publisher(node: Any, publish_tf: bool, fixed_frame: str, fixed_frame_given: bool,
+def make_tf_publisher(node: Any, publish_tf: bool, fixed_frame: str,
                       warn: Callable[[str], None]) -> TfPublisher | None:
     """A :class:`TfPublisher` if ``publish_tf`` and tf2_ros imports; otherwise None, after
     ``warn``-ing once why when TF was asked for (or a ``fixed_frame`` other than the default
-    given without it)."""
+    — so one given — without it)."""
     if not publish_tf:
-        if fixed_frame_given and fixed_frame != DEFAULT_FIXED_FRAME:
+        if fixed_frame != DEFAULT_FIXED_FRAME:
             warn(FIXED_FRAME_UNUSED)
         return None
     try:
