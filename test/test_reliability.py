@@ -139,6 +139,9 @@ def run_stream(est: AttitudeEstimator, samples: list) -> float:
 @pytest.mark.parametrize("use_ekf", [True, False])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(samples=st.lists(malformed_sample, max_size=60))
+@example(samples=[(0.005, 1e30, 0.0, 0.0, 0.0, 0.0, 0.0, 9.75),  # initialised at t = 1e30,
+                  (0.005, None, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),  # back: held (zero accel),
+                  (0.005, None, 0.0, 0.0, 0.0, 1e308, 0.0, 9.75)])  # confirmed, accel over range
 def test_malformed_stream_keeps_invariants_and_recovers(use_ekf: bool, samples: list) -> None:
     """Corrupted samples and abused stamps around still data: invariants, then < 1° in 2 s."""
     est = AttitudeEstimator(EstimatorParameters().replace(use_ekf=use_ekf))

@@ -271,7 +271,10 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
 
         Backward (bag loop, restart) → reset; forward past :meth:`StampGate.gap` → gap (tilt
         re-aligned, bias and heading kept), both from this sample's accelerometer (the held
-        one's if this one's is unusable), returning the outcome of this sample. A shorter
+        one's if this one's is unusable), returning the outcome of this sample; when neither
+        accelerometer is usable (zero, over range) nothing can re-align the tilt, so this
+        sample is held in turn (:attr:`Outcome.HELD`, the state untouched) and a following one
+        decides. A shorter
         forward jump (a short loss, the rate dropped) steps across the held sample and returns
         None: this sample then steps normally from it.
         """
@@ -279,6 +282,9 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
         gate = self._gate
         jump = h_stamp - self._stamp
         if jump < 0.0 or jump > gate.gap():
+            if not accel_ok and not h_ok:  # re-aligning needs one usable accelerometer
+                self._held = (stamp, gx, gy, gz, ax, ay, az, accel_ok)
+                return Outcome.HELD
             if jump < 0.0:
                 self.reset()
             gate.reseed(stamp - h_stamp)
