@@ -27,6 +27,11 @@
     # 'parabolic' (also the curvature through the sample before: exact for quadratic rates, removes
     # the trapezoid's (ωΔt)²/12 error at low sample rates); one of: linear, parabolic
     gyro_interpolation: "parabolic"
+    # Second-order rotation of each step: add (Δt/12) ω_k−1 × ω_k (bias-corrected) to the integrated
+    # rate, the coning term of the rotation vector (Bortz equation; exact to second order for a rate
+    # linear between samples; for interval means the two-sample (1/12) Δθ_k−1 × Δθ_k). It matters at
+    # low rates in fast rotation; `evaluate` gives it to the peers too
+    gyro_coning: true
     # Delay of the IMU behind the true motion (its filter group delay; `evaluate` measures it
     # against a reference): the output orientation is predicted this far ahead with the latest bias-
     # corrected rate, q ⊗ exp(½ (ω_k − b) τ_lat); the internal state is not [s]; 0 ≤ value ≤ 0.05 s
@@ -97,8 +102,11 @@
     # ≤ value ≤ 1000 Hz
     correction_rate: 25.0
     # Fast-convergence phase after (re)initialisation: the gravity low-pass is a running mean of all
-    # samples so far (until its own time constant takes over) [s]; 0 ≤ value ≤ 60 s
-    init_time: 1.0
+    # samples so far until its own time constant takes over (when the mean's weight 1/n falls below
+    # the low-pass's, after accel_lowpass_tau / (2 accel_lowpass_damping), 2.1 s at the defaults); a
+    # shorter value cuts the mean off early and over-weights its first samples. Also the time in
+    # which a gross tilt error re-aligns at once [s]; 0 ≤ value ≤ 60 s
+    init_time: 3.0
     # Rest if the angular rate deviates less than this from its mean (and the mean is below
     # gyro_bias_max) [rad/s]; 0 ≤ value ≤ 1 rad/s
     rest_rate_threshold: 0.03490658503988659

@@ -10,6 +10,7 @@ import pytest
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core import scalar
 from attitude_estimator.core.batch import estimate_batch
+from attitude_estimator.core.ekf import small_inverse
 from attitude_estimator.core.estimator import AttitudeEstimator
 from attitude_estimator.core.frames import WORLD_FRAMES, WorldFrame, world_frame
 from attitude_estimator.core.outcome import (
@@ -117,6 +118,33 @@ def test_parabolic_interpolation_integrates_a_quadratic_rate_exactly(rate_hz: fl
     assert errors["linear"] > 0.5 * abs(c) / (6.0 * rate_hz ** 3) * (len(t) - 3)
 
 
+@pytest.mark.parametrize("rate_hz", [48.0, 100.0, 400.0])
+def test_coning_term_removes_the_drift_of_a_coning_motion(rate_hz: float) -> None:
+    """Coning: the sensor axis circles at 2 Hz on a 17° cone, q(t) = (cos θ/2, sin θ/2 cos Ωt,
+    sin θ/2 sin Ωt, 0). The rate never points along z, yet the attitude must not drift about
+    it: without the second-order term each step misses (Δt²/12) ω_k−1 × ω_k and the error
+    grows steadily (3.6° in 10 s at 48 Hz); with it, gyro-only integration stays within 5 % of
+    that."""
+    theta, cone = 0.3, 2.0 * math.pi * 2.0
+    t = 1.0 + np.arange(int(10.0 * rate_hz) + 1) / rate_hz
+    s = math.sin(theta / 2.0)
+    zero = np.zeros_like(t)
+    q = np.stack([zero + math.cos(theta / 2.0), s * np.cos(cone * t), s * np.sin(cone * t),
+                  zero], 1)
+    q_dot = np.stack([zero, -s * cone * np.sin(cone * t), s * cone * np.cos(cone * t), zero], 1)
+    gyro = 2.0 * quat.multiply(quat.conjugate(q), q_dot)[:, 1:]  # body rate, q̇ = ½ q ⊗ ω
+    accel = quat.rotate(quat.conjugate(q), np.array([0.0, 0.0, G]))
+    travelled = quat.multiply(q[-1], quat.conjugate(q[0]))
+    error = {}
+    for coning in (False, True):
+        p = EstimatorParameters(use_ekf=False, gyro_latency=0.0, gyro_coning=coning)
+        est = estimate_batch(t, gyro, accel, p).quaternions
+        e = quat.multiply(travelled, quat.conjugate(quat.multiply(est[-1], quat.conjugate(est[0]))))
+        error[coning] = 2.0 * math.acos(min(1.0, abs(float(e[0]))))
+    assert error[False] > math.radians(0.04)  # the drift is there to remove (400 Hz: 0.05°)
+    assert error[True] < 0.05 * error[False]
+
+
 # ------------------------------------------------------------------------ hot-path maths
 def test_scalar_helpers_equal_the_quaternion_module() -> None:
     for _ in range(200):
@@ -130,6 +158,17 @@ def test_scalar_helpers_equal_the_quaternion_module() -> None:
         tilt = quat.from_euler(roll, pitch, 0.0)
         accel = quat.rotate(quat.conjugate(tilt), [0.0, 0.0, G])
         np.testing.assert_allclose(scalar.tilt_quaternion(*accel), tilt, atol=1e-12)
+
+
+def test_small_inverse_is_the_inverse_of_innovation_covariances() -> None:
+    """The closed-form 2×2 / 3×3 inverse filterpy uses (``KalmanFilter.inv``) is numpy's."""
+    for n in (2, 3, 4):
+        for _ in range(100):
+            a = RNG.normal(size=(n, n)) * RNG.choice([1e-6, 1e-3, 1.0])
+            S = a @ a.T + np.eye(n) * RNG.choice([1e-12, 1e-6, 1e-3])  # H P Hᵀ + R
+            np.testing.assert_allclose(small_inverse(S) @ S, np.eye(n), atol=1e-8)
+            np.testing.assert_allclose(small_inverse(S), np.linalg.inv(S), rtol=1e-6,
+                                       atol=1e-9 * np.abs(np.linalg.inv(S)).max())
 
 
 # ------------------------------------------------------------------------ public snapshot

@@ -123,17 +123,23 @@ def test_synthetic_covariance_consistency_and_bias() -> None:
     ("first_order", quat.integrate_first_order_batch),
 ])
 @pytest.mark.parametrize("sampling", ["instantaneous", "interval_mean"])
-def test_gyro_only_equals_quaternion_integration(integrator, reference, sampling) -> None:
+@pytest.mark.parametrize("coning", [False, True])
+def test_gyro_only_equals_quaternion_integration(integrator, reference, sampling,
+                                                 coning) -> None:
     """Step k integrates the mean of both ends' rates (instantaneous samples) or the rate of
-    sample k (interval means) over Δt_k = t_k − t_(k−1)."""
+    sample k (interval means) over Δt_k = t_k − t_(k−1), plus the coning term
+    (Δt_k/12) ω_(k−1) × ω_k with ``gyro_coning``."""
     t, g, a, _ = _synthetic_motion(seed=2, duration=10.0)
     t = t + np.random.default_rng(3).uniform(-2e-4, 2e-4, len(t))  # uneven steps
     p = EstimatorParameters(use_ekf=False, integrator=integrator, gyro_latency=0.0,
-                            gyro_sampling=sampling, gyro_interpolation="linear")
+                            gyro_sampling=sampling, gyro_interpolation="linear",
+                            gyro_coning=coning)
     res = estimate_batch(t, g, a, p)
     assert res.outcomes[0] is Outcome.INITIALISED
     q0 = res.quaternions[0]
     rates = 0.5 * (g[:-1] + g[1:]) if sampling == "instantaneous" else g[1:]
+    if coning:
+        rates = rates + (np.diff(t) / 12.0)[:, None] * np.cross(g[:-1], g[1:])
     expected = reference(q0, rates, np.diff(t))
     np.testing.assert_allclose(res.quaternions[1:], expected, atol=1e-12, rtol=0)
     assert res.gyro_biases[-1].tolist() == [0.0, 0.0, 0.0]

@@ -13,6 +13,7 @@ import pytest
 from test_evaluate import ROS_FREE, synthetic_recording
 
 from attitude_estimator.core import quaternion as quat
+from attitude_estimator.core.batch import estimate_batch
 from attitude_estimator.core.parameters import EstimatorParameters
 from attitude_estimator.evaluation import peers
 from attitude_estimator.evaluation.peers import Treatment
@@ -44,6 +45,25 @@ def test_instantaneous_sampling_feeds_the_mean_of_both_ends(recorder: dict) -> N
     np.testing.assert_allclose(recorder["gyro"], expected, rtol=0, atol=1e-15)
     peers.run_peer("probe", rec, Treatment(0.0, "interval_mean"))
     np.testing.assert_array_equal(recorder["gyro"], rec.gyro)  # as it is
+
+
+@pytest.mark.parametrize("sampling", ["instantaneous", "interval_mean"])
+def test_a_peer_integrating_what_it_is_fed_turns_as_our_core(recorder: dict,
+                                                             sampling: str) -> None:
+    """Equal timing, stated as an outcome: a peer that integrates the rates it is fed,
+    ``q ⊗ exp(½ r_k Δt_k)``, follows our gyro-only core step for step, with the parabolic
+    curvature and the coning term (defaults) included, on an uneven, curving rate."""
+    rec = synthetic_recording()
+    t = rec.stamps + np.random.default_rng(5).uniform(-5e-4, 5e-4, len(rec))
+    rec.stamps[:] = t
+    rec.gyro[:] = np.stack([2.0 * np.sin(3.0 * t), 1.5 * np.cos(2.0 * t), np.sin(t)], 1)
+    params = EstimatorParameters(use_ekf=False, gyro_latency=0.0, gyro_sampling=sampling)
+    assert params.gyro_coning and params.gyro_interpolation == "parabolic"
+    peers.run_peer("probe", rec, Treatment.of(params))
+    fed = recorder["gyro"]
+    ours = estimate_batch(t, rec.gyro, rec.accel, params).quaternions
+    peer = quat.integrate_exponential_batch(ours[0], fed[1:], np.diff(t))
+    np.testing.assert_allclose(peer, ours[1:], rtol=0, atol=1e-12)
 
 
 def test_averaging_skips_unusable_samples(recorder: dict) -> None:

@@ -36,11 +36,13 @@ Measurements:
   never reads them (the gravity and rest measurements have zero z columns in δθ, ``F`` never
   maps δθ_z anywhere, ``Q_θθ`` is isotropic), which is why the magnetometer never tilts.
 
-Kalman algebra: filterpy. Measured on this machine (CPython 3.11, numpy 2.4, 6 states, 2
-measurements): ``KalmanFilter.predict() + update()`` ≈ 19 µs, the functional
-``filterpy.kalman.predict + update`` ≈ 22 µs, so the class is used for the common path
-(predict + gravity update, Joseph-form covariance update) and the functional ``update`` for the
-occasional 3-D rest measurement. The covariance is symmetrised after each correction.
+Kalman algebra: filterpy's ``KalmanFilter`` (``predict()``, then ``update()`` for gravity and
+for the rest bias, Joseph-form covariance), with its ``inv`` hook set to the closed-form 2×2 /
+3×3 :func:`small_inverse`. The covariance is symmetrised after each correction. What is ours
+around it is written for CPython's cost model, measured on a 2-core AMD EPYC:
+numpy's per-call overhead (1–3 µs) is most of the cost of 6×6 algebra, so arrays are built
+from flat lists, constant matrices are module constants, and the scalar bookkeeping stays in
+floats. A correction then costs ≈ 60 % of a straightforward version (``bench/tune_core.py``).
 """
 
 from __future__ import annotations
@@ -50,7 +52,6 @@ from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
-from filterpy.kalman import update as kalman_update
 from numpy.typing import NDArray
 
 from attitude_estimator.core.interval import MotionSums, TransitionSums
@@ -73,16 +74,42 @@ class Correction(NamedTuple):
 
 _H_GRAVITY = np.array([[0.0, -1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BIAS = np.hstack([np.zeros((3, 3)), np.eye(3)])
+_IDENTITY6 = np.eye(6)
+_ZERO6 = np.zeros((6, 6))
+_IDENTITY2 = np.eye(2)
+_IDENTITY3 = np.eye(3)
+
+
+def small_inverse(S: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``S⁻¹`` of a 2×2 or 3×3 matrix in closed form (adjugate / determinant), else numpy's.
+
+    Set as filterpy's ``KalmanFilter.inv`` (its documented hook for the inverse): the same
+    result as ``numpy.linalg.inv`` to rounding (the innovation covariances here are well
+    conditioned: ``S = H P Hᵀ + R`` with ``R ≻ 0``), in 1–2 µs instead of 6 at these sizes,
+    where LAPACK's call overhead is most of the cost.
+    """
+    if S.shape == (2, 2):
+        (a, b), (c, d) = S.tolist()
+        u = 1.0 / (a * d - b * c)
+        return np.array([d * u, -b * u, -c * u, a * u]).reshape(2, 2)
+    if S.shape == (3, 3):
+        (a, b, c), (d, e, f), (g, h, i) = S.tolist()
+        A, B, C = e * i - f * h, f * g - d * i, d * h - e * g  # cofactors of row 0, ...
+        u = 1.0 / (a * A + b * B + c * C)
+        return np.array([A * u, (c * h - b * i) * u, (b * f - c * e) * u,
+                         B * u, (a * i - c * g) * u, (c * d - a * f) * u,
+                         C * u, (b * g - a * h) * u, (a * e - b * d) * u]).reshape(3, 3)
+    return np.linalg.inv(S)
 
 
 def transition_matrix(sums: TransitionSums) -> NDArray[np.float64]:
     """``M = Σ R(q_k) Δt_k`` (3×3, s) from the interval's :class:`TransitionSums`."""
     T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = sums
-    return np.array([
-        [T - 2.0 * (syy + szz), 2.0 * (sxy - swz), 2.0 * (sxz + swy)],
-        [2.0 * (sxy + swz), T - 2.0 * (sxx + szz), 2.0 * (syz - swx)],
-        [2.0 * (sxz - swy), 2.0 * (syz + swx), T - 2.0 * (sxx + syy)],
-    ])
+    return np.array([  # (a flat list and a reshape: half the cost of nested lists)
+        T - 2.0 * (syy + szz), 2.0 * (sxy - swz), 2.0 * (sxz + swy),
+        2.0 * (sxy + swz), T - 2.0 * (sxx + szz), 2.0 * (syz - swx),
+        2.0 * (sxz - swy), 2.0 * (syz + swx), T - 2.0 * (sxx + syy),
+    ]).reshape(3, 3)
 
 
 class GravityEkf:
@@ -93,6 +120,7 @@ class GravityEkf:
         self.configure()
         self._kf = KalmanFilter(dim_x=6, dim_z=2)
         self._kf.H = _H_GRAVITY.copy()
+        self._kf.inv = small_inverse
         self._zero_x = np.zeros((6, 1))
         self.rest = RestDetector(params)
         self.reset()
@@ -130,8 +158,7 @@ class GravityEkf:
         self.gating_active = False
         self.rest.restart()
         # lag of the low-pass stages: Λ_i = S(t) − LP_i[S](t), S = ∫R dt (see correct())
-        self._lag1 = np.zeros((3, 3))
-        self._lag2 = np.zeros((3, 3))
+        self._lags = np.zeros((2, 3, 3))
         self._n_corr = 0
         self._time = 0.0
 
@@ -139,14 +166,18 @@ class GravityEkf:
     def _transition(self, sums: TransitionSums, turned: float = 0.0
                     ) -> tuple[NDArray, NDArray, NDArray]:
         """``F``, ``Q`` and ``M`` of one interval that turned by ``turned`` rad (see module
-        docstring)."""
+        docstring). New arrays each time (filterpy keeps references to them)."""
         T = sums.span
-        F = np.eye(6)
         M = transition_matrix(sums)
+        F = _IDENTITY6.copy()
         F[:3, 3:] = -M
         qg = self._qg * T
         qt = qg + self._qs * turned  # tilt only: the heading has its own (core/heading.py)
-        Q = np.diag([qt, qt, qg] + [self._qb * T] * 3)
+        qb = self._qb * T
+        Q = _ZERO6.copy()
+        Q[0, 0] = Q[1, 1] = qt
+        Q[2, 2] = qg
+        Q[3, 3] = Q[4, 4] = Q[5, 5] = qb
         return F, Q, M
 
     def propagate(self, sums: TransitionSums) -> None:
@@ -214,27 +245,28 @@ class GravityEkf:
         # angle turned ≈ T × RMS rate of the interval's samples
         turned = T * math.sqrt(motion.gyro_square / motion.count) if motion.count else 0.0
         F, Q, M = self._transition(sums, turned)
-        kf.x = self._zero_x.copy()
+        kf.x = self._zero_x  # the error state starts at 0 (filterpy never writes x in place)
         kf.P = self.P
         kf.F = F
         kf.Q = Q
         kf.predict()
-        fused = False
         # ---- lag of the low-pass: its content is a weighted mean of past attitude errors,
-        # δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb, so LP_i ≈ δθ + Λ_i δb with Λ_i = S − LP_i[S];
-        # recursively (correction rate): Λ1 ← (1−k)(Λ1 + M), Λ2 ← (1−k)(Λ2 + M) + k Λ1.
+        # δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb, so LP_i ≈ δθ + Λ_i δb with Λ_i = S − LP_i[S].
+        # Recursively at the correction rate, with the low-pass step of .interval
+        # (low_pass_step, feedback κ): S ← S + M, i.e. Λ_i ← Λ_i + M, then
+        # Λ1 ← Λ1 − k (Λ2 − κ (Λ2 − Λ1)) and Λ2 ← Λ2 − k (Λ2 − Λ1) with the new Λ1 (κ = 1:
+        # two cascaded stages); both at once as (Λ1, Λ2) ← A (Λ1 + M, Λ2 + M):
         self._n_corr += 1
-        # With the feedback κ of the low-pass (.interval.low_pass_step), S ← S + M, then
-        # Λ1 ← Λ1 − k (Λ2 − κ (Λ2 − Λ1)), Λ2 ← Λ2 − k (Λ2 − Λ1) (κ = 1: the two-stage form).
         stage_tau, kappa = self._stage_tau, self._kappa
         k = min(1.0, T / stage_tau) if stage_tau > 0 else 1.0
         averaging = self._time <= p.init_time and 1.0 / self._n_corr > k
         if averaging:
             k = 1.0 / self._n_corr
-        lag1 = self._lag1 + M
-        lag2 = self._lag2 + M
-        lag1 = self._lag1 = lag1 - k * (lag2 - kappa * (lag2 - lag1))
-        lag2 = self._lag2 = lag1.copy() if averaging else lag2 - k * (lag2 - lag1)
+        a, b = 1.0 - k * kappa, -k * (1.0 - kappa)  # Λ1 = a (Λ1 + M) + b (Λ2 + M)
+        mixing = (np.array([a, b, a, b]) if averaging  # stage 2 copies stage 1
+                  else np.array([a, b, k * a, 1.0 - k + k * b])).reshape(2, 2)
+        lags = self._lags = (mixing @ (self._lags + M).reshape(2, 9)).reshape(2, 3, 3)
+        lag2 = lags[1]
         rest_rate = self.rest.update(T, motion)
         # ---- gravity direction (skipped when the interval's mean specific force is far from g;
         # the vector mean lets vibration average out)
@@ -245,13 +277,13 @@ class GravityEkf:
         gx, gy, gz = gravity_lp
         gn = math.sqrt(gx * gx + gy * gy + gz * gz)
         self.gating_active = hold or m_dev > p.gate_accel_deviation or gn <= 0.0
+        fused = False
         if not self.gating_active:
             zx, zy = gx / gn, gy / gn
             r = p.gravity_direction_noise ** 2 / T
-            H = np.empty((2, 6))
-            H[:, :3] = _H_GRAVITY[:, :3]
-            H[0, 3:] = -lag2[1]
-            H[1, 3:] = lag2[0]
+            (l00, l01, l02), (l10, l11, l12) = lag2[:2].tolist()
+            H = np.array([0.0, -1.0, 0.0, -l10, -l11, -l12, 1.0, 0.0, 0.0, l00, l01, l02]
+                         ).reshape(2, 6)
             S = H @ kf.P @ H.T
             s00, s01, s11 = S[0, 0] + r, S[0, 1], S[1, 1] + r
             d2 = (s11 * zx * zx - 2.0 * s01 * zx * zy + s00 * zy * zy) / (s00 * s11 - s01 * s01)
@@ -259,28 +291,29 @@ class GravityEkf:
             if d2 > gate2 and not trusted:  # soft gate: inflate the noise so the innovation
                 # sits at the gate; not when the interval was quasi-static (then ā is gravity)
                 r *= d2 / gate2
-            kf.update(np.array([[zx], [zy]]), R=np.eye(2) * r, H=H)
+            kf.R = _IDENTITY2 * r  # (as kf.R, not R=: filterpy tests a given R for a scalar)
+            kf.update(np.array([zx, zy]).reshape(2, 1), H=H)
+            fused = True
+        # ---- gyro bias at rest
+        if rest_rate is not None:
+            kf.R = _IDENTITY3 * (rest_rate.variance + p.rest_rate_sigma ** 2)
+            kf.update(np.array([rest_rate.gyro_x - bias[0], rest_rate.gyro_y - bias[1],
+                                rest_rate.gyro_z - bias[2]]).reshape(3, 1), H=_H_BIAS)
             fused = True
         x = kf.x.reshape(6)
         P = kf.P
-        # ---- gyro bias at rest
-        if rest_rate is not None:
-            r = rest_rate.variance + p.rest_rate_sigma ** 2
-            z = np.array([rest_rate.gyro_x - bias[0], rest_rate.gyro_y - bias[1],
-                          rest_rate.gyro_z - bias[2]])
-            x, P = kalman_update(x, P, z, np.eye(3) * r, _H_BIAS)
-            fused = True
-        self.P = 0.5 * (P + P.T)
+        P = P + P.T  # symmetrised (a new array: snapshots hold the old one)
+        P *= 0.5
+        self.P = P
         if not fused:
             return None
         bmax = p.gyro_bias_max
-        new_bias = tuple(min(bmax, max(-bmax, b + float(d)))
-                         for b, d in zip(bias, x[3:], strict=True))
+        dbx, dby, dbz = x[3:].tolist()
+        new_bias = (min(bmax, max(-bmax, bias[0] + dbx)), min(bmax, max(-bmax, bias[1] + dby)),
+                    min(bmax, max(-bmax, bias[2] + dbz)))
         dtheta, dbias = x[:3], x[3:]
-        c1 = dtheta + lag1 @ dbias
-        c2 = dtheta + lag2 @ dbias
-        return Correction(tuple(dtheta.tolist()), tuple(c1.tolist()), tuple(c2.tolist()),
-                          new_bias)
+        stage1, stage2 = (dtheta + lags @ dbias).tolist()  # δθ + Λ_i δb
+        return Correction(tuple(dtheta.tolist()), tuple(stage1), tuple(stage2), new_bias)
 
     # ------------------------------------------------------------------ magnetometer heading
     def update_heading(self, z: float, hx: float, hy: float, r: float,
@@ -324,8 +357,7 @@ class GravityEkf:
         G[1, 0] = s
         self.P = G @ self.P @ G.T
         Rz = G[:3, :3]
-        self._lag1 = Rz @ self._lag1
-        self._lag2 = Rz @ self._lag2
+        self._lags = Rz @ self._lags
 
     def add_heading_variance(self, variance: float) -> None:
         """``P_zz += variance`` (rad²): heading noise that only the magnetometer's use knows of

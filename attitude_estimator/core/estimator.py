@@ -6,6 +6,10 @@ State and conventions
   along +z); the output world frame is one entry of :mod:`.frames` (``r ⊗ q``).
 * Body rates multiply on the right: ``q_{k+1} = q_k ⊗ exp(½ (ω_k − b) Δt_k)`` (paper eq 1.10),
   or ``normalise(q_k + ½ q_k ⊗ (ω_k − b) Δt_k)`` (eq 1.9, ``integrator="first_order"``).
+  There ``ω_k`` stands for the step's rate: the mean of the instantaneous rate over the step
+  (trapezoid plus the curvature term, ``gyro_interpolation``) or the sample itself
+  (``gyro_sampling = interval_mean``); with ``gyro_coning`` the step's rotation vector also
+  gets the second-order (coning) term ``(Δt_k²/12) (ω_{k−1} − b) × (ω_k − b)`` of the samples.
 * Error state ``x = (δθ, δb)``: world-frame attitude error (``q_true = exp(½δθ) ⊗ q``, rad) and
   gyro-bias error (rad/s). Because δθ lives in the world frame, the isotropic gyro noise enters
   as ``Q_θθ = σ_g² T I`` over an interval ``T`` and ``δθ̇ = −R(q) δb``, so the transition over
@@ -128,6 +132,7 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
         self._implausible_w2 = (IMPLAUSIBLE_RATE * p.max_rate) ** 2
         self._mean_of_ends = p.gyro_sampling == "instantaneous"
         self._parabolic = p.gyro_interpolation == "parabolic"
+        self._coning = p.gyro_coning
         self._latency = p.gyro_latency
         self._init_time = p.init_time
         self._shock = p.shock_threshold * p.gravity

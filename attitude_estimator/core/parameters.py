@@ -65,6 +65,13 @@ class EstimatorParameters:
                                      "before: exact for quadratic rates, removes the "
                                      "trapezoid's (ωΔt)²/12 error at low sample rates)",
                                      choices=("linear", "parabolic"))
+    gyro_coning: bool = _field(True, "Second-order rotation of each step: add "
+                               "(Δt/12) ω_k−1 × ω_k (bias-corrected) to the integrated rate, "
+                               "the coning term of the rotation vector (Bortz equation; exact "
+                               "to second order for a rate linear between samples; for "
+                               "interval means the two-sample (1/12) Δθ_k−1 × Δθ_k). It "
+                               "matters at low rates in fast rotation; `evaluate` gives it to "
+                               "the peers too")
     gyro_latency: float = _field(0.004, "Delay of the IMU behind the true motion (its "
                                  "filter group delay; `evaluate` measures it against a "
                                  "reference): the output orientation is predicted this far "
@@ -141,9 +148,14 @@ class EstimatorParameters:
                                     "stays at the gate (soft gating)", "σ", 0.5, 100.0)
     correction_rate: float = _field(25.0, "Rate of the Kalman predict/update (the gyro is "
                                     "integrated at the IMU rate in between)", "Hz", 1.0, 1000.0)
-    init_time: float = _field(1.0, "Fast-convergence phase after (re)initialisation: the "
+    init_time: float = _field(3.0, "Fast-convergence phase after (re)initialisation: the "
                               "gravity low-pass is a running mean of all samples so far "
-                              "(until its own time constant takes over)", "s", 0.0, 60.0)
+                              "until its own time constant takes over (when the mean's "
+                              "weight 1/n falls below the low-pass's, after "
+                              "accel_lowpass_tau / (2 accel_lowpass_damping), 2.1 s at the "
+                              "defaults); a shorter value cuts the mean off early and "
+                              "over-weights its first samples. Also the time in which a "
+                              "gross tilt error re-aligns at once", "s", 0.0, 60.0)
     # --- rest detection ---------------------------------------------------------------------
     rest_rate_threshold: float = _field(math.radians(2.0), "Rest if the angular rate "
                                         "deviates less than this from its mean (and the "

@@ -96,6 +96,7 @@ class StatePropagation:
                     rz_ -= c * (dz - slope[2])
                 self._previous_slope = (dx, dy, dz, dt)
         else:  # the sample is the interval's mean rate; kept as the last rate known
+            px, py, pz = self._previous_rate
             self._previous_rate = rx_, ry_, rz_ = gx, gy, gz
 
         # ---- gyro propagation: q ← q ⊗ exp(½ ω Δt) (or eq 1.9), scalar maths inlined
@@ -103,6 +104,17 @@ class StatePropagation:
         wx = rx_ - bx
         wy = ry_ - by
         wz = rz_ - bz
+        if self._coning:
+            # the step's rotation vector to second order (Bortz, φ̇ = ω + ½ φ × ω): for a rate
+            # linear over the step, ∫ω dt + (Δt²/12) ω_k−1 × ω_k; as a rate, + (Δt/12) (×)
+            f = dt * (1.0 / 12.0)
+            px -= bx
+            py -= by
+            pz -= bz
+            cx, cy, cz = gx - bx, gy - by, gz - bz
+            wx += f * (py * cz - pz * cy)
+            wy += f * (pz * cx - px * cz)
+            wz += f * (px * cy - py * cx)
         qw, qx, qy, qz = self._q
         n2 = wx * wx + wy * wy + wz * wz
         n = math.sqrt(n2)
@@ -133,7 +145,7 @@ class StatePropagation:
         # ---- output predicted by the gyro latency: q ⊗ exp(½ (ω_k − b) τ_lat), with this
         # sample's rate (the state is untouched)
         if self._latency > 0.0:
-            if self._mean_of_ends:
+            if self._mean_of_ends or self._coning:  # (w was the step's rate)
                 wx = gx - bx
                 wy = gy - by
                 wz = gz - bz

@@ -75,7 +75,6 @@ class RestDetector:
         ref = self.reference
         snap_g = (SNAP * p.rest_rate_threshold) ** 2
         snap_a = (SNAP * p.rest_accel_threshold) ** 2
-        means = RestReference(mgx, mgy, mgz, max_, may, maz)
         if ref is None:
             dg = da = math.inf
         else:  # the deviation from the reference so far, before this interval moves it (at
@@ -84,11 +83,16 @@ class RestDetector:
                   + var_g)
             da = ((max_ - ref.accel_x) ** 2 + (may - ref.accel_y) ** 2
                   + (maz - ref.accel_z) ** 2 + var_a)
-        if dg > snap_g or da > snap_a:
-            ref = means  # first interval, or a jolt: start the reference afresh
-        else:
+        if dg > snap_g or da > snap_a:  # first interval, or a jolt: start the reference afresh
+            ref = RestReference(mgx, mgy, mgz, max_, may, maz)
+        else:  # first-order step towards this interval's means
             k = min(1.0, span / REFERENCE_TAU)
-            ref = RestReference(*(r + k * (m - r) for r, m in zip(ref, means, strict=True)))
+            ref = RestReference(ref.gyro_x + k * (mgx - ref.gyro_x),
+                                ref.gyro_y + k * (mgy - ref.gyro_y),
+                                ref.gyro_z + k * (mgz - ref.gyro_z),
+                                ref.accel_x + k * (max_ - ref.accel_x),
+                                ref.accel_y + k * (may - ref.accel_y),
+                                ref.accel_z + k * (maz - ref.accel_z))
         self.reference = ref
         bmax = p.gyro_bias_max
         still = (dg < p.rest_rate_threshold ** 2 and da < p.rest_accel_threshold ** 2

@@ -75,6 +75,7 @@ class Treatment:
         sampling: ``"instantaneous"`` (peers fed ``(ω_{k−1} + ω_k) / 2``) or
             ``"interval_mean"`` (fed ``ω_k``) (``EstimatorParameters.gyro_sampling``).
         interpolation: ``gyro_interpolation`` (``"parabolic"``: the curvature term too).
+        coning: ``gyro_coning`` (the second-order term ``(Δt/12) ω_{k−1} × ω_k`` too).
         mag_bias: hard-iron offset subtracted from the field fed to 9D peers, T.
         declination: D, rad, positive east: 9D outputs turned by ``q_z(−D)``.
         yaw_offset, world_frame: our output-frame turn, applied to 9D outputs alike.
@@ -83,6 +84,7 @@ class Treatment:
     latency: float = 0.0
     sampling: str = "interval_mean"
     interpolation: str = "linear"
+    coning: bool = False
     mag_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     declination: float = 0.0
     yaw_offset: float = 0.0
@@ -98,6 +100,7 @@ class Treatment:
         """The treatment matching ``parameters`` (an ``EstimatorParameters``)."""
         return cls(float(parameters.gyro_latency), str(parameters.gyro_sampling),
                    str(getattr(parameters, "gyro_interpolation", "linear")),
+                   bool(getattr(parameters, "gyro_coning", False)),
                    tuple(float(getattr(parameters, f"mag_bias_{a}", 0.0)) for a in "xyz"),
                    float(getattr(parameters, "declination", 0.0)),
                    float(getattr(parameters, "yaw_offset", 0.0)),
@@ -116,6 +119,8 @@ class Treatment:
                 else "ω_k as it is")
         if self.sampling == "instantaneous" and self.interpolation == "parabolic":
             feed += " minus the same curvature term as ours (gyro_interpolation = parabolic)"
+        if self.coning:
+            feed += " plus the same coning term, (Δt/12) ω_{k-1} × ω_k (gyro_coning)"
         line = (f"peers, treated as ours: gyro_sampling = {self.sampling} (fed {feed}); "
                 f"output predicted by gyro_latency = {self.latency * 1e3:g} ms, "
                 f"q ⊗ exp(½ (ω_k − b̂) τ) with {bias}")
@@ -151,8 +156,20 @@ class Treatment:
         return q
 
     def inputs(self, gyro: np.ndarray, stamps: np.ndarray | None = None) -> np.ndarray:
-        """(N, 3) rates to feed a peer from the (N, 3) fed samples' rates, rad/s: the interval
-        mean our core integrates (with ``stamps`` (N,) s for the parabolic curvature term)."""
+        """(N, 3) rates to feed a peer from the (N, 3) fed samples' rates, rad/s: the rate
+        whose step rotation is our core's (with ``stamps`` (N,) s for the parabolic curvature
+        term and the coning term; peers subtract their own bias, so the coning term is of the
+        raw rates: it differs from ours by (Δt/12) b × (ω_k − ω_{k−1}), a few 1e-5 rad/s at
+        most for BROAD's ≈ 0.01 rad/s biases)."""
+        rates = self._mean_rates(gyro, stamps)
+        if self.coning and stamps is not None and len(gyro) > 1:
+            h = np.diff(np.asarray(stamps, dtype=np.float64))
+            rates = rates.copy()
+            rates[1:] += (h / 12.0)[:, None] * np.cross(gyro[:-1], gyro[1:])
+        return np.ascontiguousarray(rates)
+
+    def _mean_rates(self, gyro: np.ndarray, stamps: np.ndarray | None) -> np.ndarray:
+        """The interval's mean rate our core integrates for each sample (see :meth:`inputs`)."""
         if self.sampling == "interval_mean" or len(gyro) == 0:
             return gyro
         previous = np.vstack([gyro[:1], gyro[:-1]])
@@ -167,7 +184,7 @@ class Treatment:
             regular = (0.8 * h[:-1] < h[1:]) & (h[1:] < 1.25 * h[:-1])
             term = np.where(regular[:, None], c[:, None] * (d[1:] - d[:-1]), 0.0)
             mean[2:] -= np.nan_to_num(term)
-        return np.ascontiguousarray(mean)
+        return mean
 
     def predict(self, q: np.ndarray, gyro: np.ndarray, bias: np.ndarray | None) -> np.ndarray:
         """(N, 4) ``q ⊗ exp(½ (ω − b̂) τ)`` of a peer's (N, 4) output, the samples' own rates
