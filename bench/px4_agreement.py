@@ -30,6 +30,7 @@ import numpy as np
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.core.scalar import tilt_quaternion
 from attitude_estimator.data.loaders import load_file
 from attitude_estimator.evaluation import metrics
 from attitude_estimator.evaluation.peers import Treatment, sample_period
@@ -37,20 +38,9 @@ from attitude_estimator.evaluation.trial import AUTO, Settings, evaluate_recordi
 
 
 def tilt_of(vector: np.ndarray) -> np.ndarray:
-    """The quaternion (w, x, y, z) sensor → z-up world that turns the sensor-frame specific
-    force ``vector`` onto +z (zero heading about it)."""
-    a = vector / np.linalg.norm(vector)
-    return quat.normalise(np.r_[1.0 + a[2], a[1], -a[0], 0.0])
-
-
-def gyro_carried(start: np.ndarray, stamps: np.ndarray, rates: np.ndarray) -> np.ndarray:
-    """(N, 4): ``start`` carried by the (bias-corrected) ``rates`` over ``stamps``."""
-    out = np.empty((len(stamps), 4))
-    out[0] = q = start
-    for k in range(1, len(stamps)):
-        q = quat.normalise(quat.multiply(q, quat.exp(0.5 * rates[k] * (stamps[k] - stamps[k - 1]))))
-        out[k] = q
-    return out
+    """The estimator's own alignment (:func:`~attitude_estimator.core.scalar.tilt_quaternion`):
+    sensor → z-up world, yaw 0, turning the specific force ``vector`` onto +z."""
+    return np.array(tilt_quaternion(*vector.tolist()))
 
 
 def main() -> None:
@@ -79,12 +69,13 @@ def main() -> None:
     out = filt.updateBatch(np.ascontiguousarray(gyro), np.ascontiguousarray(accel))
     vqf_known = treatment.predict(np.asarray(out["quat6D"]), gyro, np.asarray(out["bias"]))
     still = tilt_of(accel.mean(axis=0))
+    carried = quat.integrate_exponential_batch(still, (gyro - bias)[1:], np.diff(rec.stamps))
     candidates = {
         "ours": result.estimate_enu,
         "vqf": result.peer_estimates["vqf"],
         "vqf, bias known from the start": vqf_known,
         "oracle: constant accelerometer tilt": np.tile(still, (len(t), 1)),
-        "oracle: that tilt carried by gyro - mean": gyro_carried(still, rec.stamps, gyro - bias),
+        "oracle: that tilt carried by gyro - mean": np.vstack([still, carried]),
     }
 
     def euler(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

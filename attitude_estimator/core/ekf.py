@@ -72,7 +72,6 @@ class Correction(NamedTuple):
     gyro_bias: tuple[float, float, float]
 
 
-_H_GRAVITY = np.array([[0.0, -1.0, 0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
 _H_BIAS = np.hstack([np.zeros((3, 3)), np.eye(3)])
 _IDENTITY6 = np.eye(6)
 _ZERO6 = np.zeros((6, 6))
@@ -119,7 +118,6 @@ class GravityEkf:
         self.params = params
         self.configure()
         self._kf = KalmanFilter(dim_x=6, dim_z=2)
-        self._kf.H = _H_GRAVITY.copy()
         self._kf.inv = small_inverse
         self._zero_x = np.zeros((6, 1))
         self.rest = RestDetector(params)
@@ -281,7 +279,7 @@ class GravityEkf:
         if not self.gating_active:
             zx, zy = gx / gn, gy / gn
             r = p.gravity_direction_noise ** 2 / T
-            (l00, l01, l02), (l10, l11, l12) = lag2[:2].tolist()
+            (l00, l01, l02), (l10, l11, l12) = lag2[:2].tolist()  # H = [H_θ, H_θ Λ₂]
             H = np.array([0.0, -1.0, 0.0, -l10, -l11, -l12, 1.0, 0.0, 0.0, l00, l01, l02]
                          ).reshape(2, 6)
             S = H @ kf.P @ H.T
@@ -301,8 +299,7 @@ class GravityEkf:
                                 rest_rate.gyro_z - bias[2]]).reshape(3, 1), H=_H_BIAS)
             fused = True
         x = kf.x.reshape(6)
-        P = kf.P
-        P = P + P.T  # symmetrised (a new array: snapshots hold the old one)
+        P = kf.P + kf.P.T  # symmetrised (a new array: snapshots hold the old one)
         P *= 0.5
         self.P = P
         if not fused:
