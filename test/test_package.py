@@ -44,7 +44,8 @@ def _depends(kind: str) -> set[str]:
 
 def _third_party_imports(paths: list[Path]) -> set[str]:
     stdlib = set(sys.stdlib_module_names) | {"__future__"}
-    local = {"attitude_estimator", "conftest", "imu_source", "soak", "benchmark", "tune_core"}
+    local = {"attitude_estimator", "imu_source", "soak", "benchmark", "tune_core"}  # bench/
+    local |= {path.stem for path in paths}  # the scanned files' own modules (conftest, …)
     names = set()
     for path in paths:
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
@@ -52,8 +53,7 @@ def _third_party_imports(paths: list[Path]) -> set[str]:
                 names.update(a.name.split(".")[0] for a in node.names)
             elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
                 names.add(node.module.split(".")[0])
-    return {n for n in names if n not in stdlib and n not in local
-            and not n.startswith("test_")}
+    return {n for n in names if n not in stdlib and n not in local}
 
 
 def _rosdep_key(module: str) -> str:
