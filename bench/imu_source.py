@@ -162,7 +162,10 @@ class Malformer:
     ``zero_accel`` (accel = 0), ``stale`` (stamp equal to the previous one or 1 µs … 50 ms
     older). The estimator rejects every one except a zero or huge acceleration with a valid
     gyro, which it uses for gyro propagation only (an impact, a broken accelerometer: the
-    output stays valid); :attr:`degraded` says whether the last message was such a one.
+    output stays valid); :attr:`degraded` says whether the last message was such a one, and
+    :attr:`stale` its ``(stamp, good stamp it is stale against)`` (ns) if it was a stale one,
+    else None: if the node never received that good one (lost on the way), the stale stamp is
+    in sequence for the node.
     """
 
     KINDS = ("nan", "inf", "huge", "zero_accel", "stale")
@@ -172,12 +175,14 @@ class Malformer:
         self.frame_id = frame_id
         self.counts = dict.fromkeys(self.KINDS, 0)
         self.degraded = False
+        self.stale: tuple[int, int] | None = None
 
     def make(self, stamp_ns: int, previous_stamp_ns: int) -> bytes:
         kind = self.rng.choice(self.KINDS)
         self.counts[kind] += 1
         values = [0.0, 0.0, YAW_RATE, 0.0, 0.0, GRAVITY]
         self.degraded = False
+        self.stale = None
         if kind in ("nan", "inf", "huge"):
             sign = self.rng.choice((-1.0, 1.0))
             bad = {"nan": math.nan, "inf": sign * math.inf, "huge": sign * 1e30}[kind]
@@ -190,6 +195,7 @@ class Malformer:
         else:
             back = self.rng.choice((0, 1_000, 1_000_000, 50_000_000))
             stamp_ns = previous_stamp_ns - back
+            self.stale = (stamp_ns, previous_stamp_ns)
         return serialise_imu(stamp_ns, gyro=values[:3], accel=values[3:], frame_id=self.frame_id)
 
 
@@ -237,6 +243,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     print(json.dumps({"event": "started"}), flush=True)
     stamps = array("q")
     degraded = array("q")  # stamps of the malformed messages usable for gyro propagation
+    stale = array("q")  # (stale stamp, the good stamp it is stale against) pairs
     publish = publisher.publish
     malformer = Malformer(frame_id=args.frame_id) if args.malformed > 0 else None
     chance = random.Random(3).random
@@ -273,6 +280,8 @@ def run(args: argparse.Namespace) -> dict[str, object]:
                 publish(malformer.make(stamp, previous))
                 if malformer.degraded:
                     degraded.append(stamp)
+                if malformer.stale is not None:
+                    stale.extend(malformer.stale)
                 stamp = previous  # the next stale message refers to the last good stamp
             else:
                 publish(templates.next(stamp))
@@ -298,6 +307,9 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     if args.degraded_out:
         with open(args.degraded_out, "wb") as out:
             degraded.tofile(out)
+    if args.stale_out:
+        with open(args.stale_out, "wb") as out:
+            stale.tofile(out)
     node.destroy_node()
     rclpy.try_shutdown()
     return {"event": "done", "sent": sent, "good": len(stamps), "seconds": elapsed,
@@ -321,6 +333,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--stamps-out", help="write good messages' stamps (int64 ns) here")
     parser.add_argument("--degraded-out", help="write the stamps (int64 ns) of the malformed "
                         "messages with a zero or huge acceleration (gyro-only) here")
+    parser.add_argument("--stale-out", help="write (stale stamp, the good stamp it is stale "
+                        "against) pairs (int64 ns) of the stale malformed messages here")
     parser.add_argument("--malformed", type=float, default=0.0, help="fraction of bad messages")
     parser.add_argument("--gap-every", type=float, default=0.0, help="s between pauses; 0 = none")
     parser.add_argument("--gap", type=float, default=0.15, help="pause length, s")

@@ -112,12 +112,15 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
         clean_stamps = tmp.name
     with tempfile.NamedTemporaryFile(suffix=".stamps", delete=False) as tmp:
         degraded_stamps = tmp.name
+    with tempfile.NamedTemporaryFile(suffix=".stamps", delete=False) as tmp:
+        stale_pairs = tmp.name
     try:
         if not collector.wait_until(lambda: collector.publisher_count() > 0, 30.0):
             raise RuntimeError(f"node not discovered (see {log})")
         source = imu_source(rate, soak_stamps, extra=[
             *topic, "--duration", str(seconds), "--malformed", str(malformed),
-            "--gap-every", str(gap_every), "--degraded-out", degraded_stamps])
+            "--gap-every", str(gap_every), "--degraded-out", degraded_stamps,
+            "--stale-out", stale_pairs])
         source.stdout.readline()  # "started"
         t0 = time.monotonic()
         cpu0 = cpu_seconds(node.pid)
@@ -159,7 +162,14 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
     degraded = set(_read_stamps(degraded_stamps))
     seen = Counter(collector.stamps[:soak_outputs])
     delivered = sum(1 for s in good_set if s in seen)
-    from_malformed = sum(n for s, n in seen.items() if s not in good_set | degraded) + sum(
+    # a stale message is in sequence for the node if the good one it is stale against never
+    # reached it (best effort loses some on a loaded host): its output is then no defect; it
+    # is one if that good message has an output too
+    pairs = _read_stamps(stale_pairs)
+    unseen_stale = {s for s, ref in zip(pairs[::2], pairs[1::2], strict=True) if ref not in seen}
+    from_unseen_stale = sum(n for s, n in seen.items() if s in unseen_stale)
+    from_malformed = sum(n for s, n in seen.items()
+                         if s not in good_set | degraded | unseen_stale) + sum(
         n - 1 for n in seen.values() if n > 1)
     from_degraded = sum(n for s, n in seen.items() if s in degraded)
     # recovery: first clean-phase output from which on every output is within 1° of level
@@ -181,6 +191,7 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
         "outputs": soak_outputs, "delivered_good": delivered,
         "loss_pct": 100.0 * (1 - delivered / max(len(good), 1)),
         "outputs_from_malformed": from_malformed, "outputs_from_degraded": from_degraded,
+        "outputs_from_stale_after_a_lost_message": from_unseen_stale,
         "invalid_outputs": collector.invalid,
         "cpu_pct": 100.0 * cpu / soak_seconds, "cpu_us_per_msg": 1e6 * cpu / max(summary["sent"],
                                                                                   1),

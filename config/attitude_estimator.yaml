@@ -112,8 +112,9 @@
     rest_rate_threshold: 0.03490658503988659
     # Rest if the accelerometer deviates less than this from its mean [m/s²]; 0 ≤ value ≤ 10 m/s²
     rest_accel_threshold: 0.5
-    # Time the rest conditions must hold before the bias is updated from the gyro [s]; 0 ≤ value ≤
-    # 60 s
+    # Time the rest conditions must hold before and after an interval for its mean rate to be taken
+    # as the gyro bias (so that a motion's slow start or end is not); the bias is learnt from twice
+    # this into a rest on [s]; 0 ≤ value ≤ 60 s
     rest_min_time: 1.0
     # Allowance for residual motion in the rest bias measurement (added to the gyro noise) [rad/s];
     # 0 ≤ value ≤ 1 rad/s

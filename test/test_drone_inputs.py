@@ -107,21 +107,31 @@ def test_jitter_of_half_an_interval_stays_in_sequence() -> None:
 
 def test_stamp_jitter_of_half_an_interval_on_regular_samples() -> None:
     """A driver stamping at arrival: the samples are taken every 10 ms but stamped ± 5 ms
-    off. Steps telescope (Σ Δt is exact), so the error does not accumulate: the estimate stays
-    within the 100 Hz stream's own accuracy plus ω · 5 ms (0.15° during the turn)."""
+    off. Steps telescope (Σ Δt is exact), so the error does not accumulate: each output is
+    off by the rotation over its own stamp error, |ω| |δt| (up to 60 °/s × 5 ms = 0.3° at the
+    turn's peak), on top of the regular stream's error, and once still again it is back to
+    that."""
     (q, g, a), t = _yaw_turn(100.0)  # truth at the regular sampling times
     rng = np.random.default_rng(4)
     stamped = t + rng.uniform(-0.5, 0.5, len(t)) / 100.0
     res = estimate_batch(stamped, g, a, P0)
     assert set(res.outcomes[1:]) == {Outcome.USED}
-    clean = _angle_deg(estimate_batch(t, g, a, P0).quaternions[1:], q[1:]).max()
-    jittered = _angle_deg(res.quaternions[1:], q[1:]).max()
-    print(f"max error: regular stamps {clean:.3f}°, ±50 % stamp jitter {jittered:.3f}°")
-    assert jittered < clean + 0.2
+    clean = _angle_deg(estimate_batch(t, g, a, P0).quaternions, q)
+    jittered = _angle_deg(res.quaternions, q)
+    own = np.degrees(np.linalg.norm(g, axis=1) * np.abs(stamped - t))  # |ω| |δt|
+    excess = (jittered - clean - own)[1:].max()
+    still = t > 6.2
+    print(f"max error: regular stamps {clean.max():.3f}°, ±50 % stamp jitter "
+          f"{jittered.max():.3f}° (beyond |ω| |δt|: {excess:.3f}°); after the turn "
+          f"{clean[still].max():.3f}° / {jittered[still].max():.3f}°")
+    assert excess < 0.1  # measured 0.04°
+    assert jittered[still].max() < clean[still].max() + 0.05  # measured 0.024°
 
 
 def test_rate_switching_costs_at_most_one_sample_per_switch() -> None:
-    """100 Hz ↔ 1 kHz every second: within the accuracy of the 100 Hz stream."""
+    """100 Hz ↔ 1 kHz every second: within the accuracy of the 100 Hz stream, except the first
+    10 ms step after each switch to 100 Hz, which is held until the next sample confirms it
+    (the output of that one sample is the attitude 10 ms before)."""
     stamps, t_now, fast = [], 1.0, False
     while t_now < 9.0:
         stamps.append(t_now)
@@ -134,7 +144,11 @@ def test_rate_switching_costs_at_most_one_sample_per_switch() -> None:
     assert held <= 8 and Outcome.GAP not in res.outcomes and Outcome.RESET not in res.outcomes
     (q100, g100, a100), t100 = _yaw_turn(100.0, seconds=8.0)
     slow = _angle_deg(estimate_batch(t100, g100, a100, P0).quaternions[1:], q100[1:]).max()
-    assert _angle_deg(res.quaternions[1:], q[1:]).max() < max(2.0 * slow, 0.1)
+    err = _angle_deg(res.quaternions, q)
+    held_rows = np.array([o is Outcome.HELD for o in res.outcomes])
+    assert err[1:][~held_rows[1:]].max() < max(2.0 * slow, 0.1)
+    step = np.degrees(np.linalg.norm(g, axis=1) * np.diff(t, prepend=t[0]))  # |ω| Δt
+    assert np.all(err[held_rows] < step[held_rows] + 0.01)
 
 
 @pytest.mark.parametrize("ahead", [0.003, 0.05, 0.5, 0.99, 5.0, -5.0])
@@ -162,3 +176,26 @@ def test_a_real_gap_still_reinitialises_the_tilt() -> None:
     assert est.update(t, 0.0, 0.0, 0.0, *a) is Outcome.HELD
     assert est.update(t + 0.005, 0.0, 0.0, 0.0, *a) is Outcome.GAP
     assert _inclination_deg(np.array(est.quaternion), tilted) < 1e-4
+
+
+# ------------------------------------------------------------------------ bias at rest
+def test_slow_start_of_a_turn_is_not_learnt_as_bias() -> None:
+    """A gyro with a 0.3 °/s bias rests 5 s, then yaws 90° with a gentle start (below the
+    2 °/s rest threshold for its first 0.18 s), then rests again. The bias is learnt at rest
+    and the turn's start is not taken for it: the heading is exact after the turn."""
+    rate_hz, bias = 100.0, np.radians([0.0, 0.0, 0.3])
+    t = 1.0 + np.arange(int(11.0 * rate_hz)) / rate_hz
+    q, g, a = _truth(t, _bump(6.0, 9.0, [0.0, 0.0, math.radians(90.0) / 3.0]))
+    est = AttitudeEstimator(P0)
+    learnt = {}
+    for k in range(len(t)):
+        est.update(t[k], *(g[k] + bias), *a[k])
+        for mark in (6.0, 9.0):
+            if abs(t[k] - mark) < 0.5 / rate_hz:
+                learnt[mark] = math.degrees(est.gyro_bias[2])
+    heading_error = _angle_deg(np.array(est.quaternion), q[-1])
+    print(f"bias z learnt: {learnt[6.0]:.4f} °/s before the turn, {learnt[9.0]:.4f} °/s after "
+          f"(true 0.3); heading error {heading_error:.3f}°")
+    assert abs(learnt[6.0] - 0.3) < 0.01
+    assert abs(learnt[9.0] - 0.3) < 0.002  # before this rule: 0.012 (0.088° of heading)
+    assert heading_error < 0.02

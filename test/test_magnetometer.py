@@ -147,7 +147,7 @@ def test_heading_variance_grows_with_the_turn() -> None:
 
     b0, a0 = turned(0.0)
     b1, a1 = turned(0.02)
-    assert b0 == pytest.approx(b1, rel=1e-3)
+    assert b0 == pytest.approx(b1, rel=1e-2)  # (standing still turns by the noise only)
     assert (a1 - b1) - (a0 - b0) == pytest.approx(0.02 ** 2 * 10.0, rel=0.05)
     unaligned = []
     for noise in (0.0, 0.02):

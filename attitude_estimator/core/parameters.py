@@ -162,8 +162,10 @@ class EstimatorParameters:
                                         "mean is below gyro_bias_max)", "rad/s", 0.0, 1.0)
     rest_accel_threshold: float = _field(0.5, "Rest if the accelerometer deviates less than "
                                          "this from its mean", "m/s²", 0.0, 10.0)
-    rest_min_time: float = _field(1.0, "Time the rest conditions must hold before the bias "
-                                  "is updated from the gyro", "s", 0.0, 60.0)
+    rest_min_time: float = _field(1.0, "Time the rest conditions must hold before and after "
+                                  "an interval for its mean rate to be taken as the gyro bias "
+                                  "(so that a motion's slow start or end is not); the bias is "
+                                  "learnt from twice this into a rest on", "s", 0.0, 60.0)
     rest_rate_sigma: float = _field(math.radians(0.05), "Allowance for residual motion in "
                                     "the rest bias measurement (added to the gyro noise)",
                                     "rad/s", 0.0, 1.0)

@@ -5,9 +5,14 @@ Run once per correction interval on the interval's :class:`MotionSums`. The inte
 :data:`REFERENCE_TAU`) of themselves; the squared deviation from the reference plus the
 interval's own variance must stay below ``rest_rate_threshold²`` and ``rest_accel_threshold²``
 (and the reference rate below ``gyro_bias_max`` per axis) for ``rest_min_time`` s. Then the
-sensor is at rest and ``ω̄`` is a direct measurement of the gyro bias, with the noise of its
-measured spread (``s²/n``; a noise density over the interval made 10 s of rest move the bias
-only ~0.014 °/s).
+sensor is at rest, and an interval's ``ω̄`` is a direct measurement of the gyro bias, with
+the noise of its measured spread (``s²/n``; a noise density over the interval made 10 s of
+rest move the bias only ~0.014 °/s). It is fused once the sensor has stayed still for
+``rest_min_time`` after that interval as well as before it, so neither the slow end of a
+motion nor its slow start (below the thresholds, e.g. the first 0.2 s of a gentle yaw turn)
+is taken for bias: before, the start of a 90° turn from rest left 0.05 °/s of bias and 0.3°
+of heading error. The bias is then learnt ``rest_min_time`` late (from ``2 rest_min_time``
+into a rest on), which a bias that drifts over minutes does not notice.
 
 A jump of the interval means far beyond the thresholds (× :data:`SNAP`: a jolt, the start of
 a turn) restarts the reference from the new means instead of letting it decay from the
@@ -17,6 +22,8 @@ transient, so a short disturbance does not delay the next rest by ``REFERENCE_TA
 from __future__ import annotations
 
 import math
+import operator
+from collections import deque
 from typing import NamedTuple
 
 from attitude_estimator.core.interval import MotionSums
@@ -61,7 +68,7 @@ class RestDetector:
         self.at_rest = False
         self.time_at_rest = 0.0
         self.reference: RestReference | None = None
-        self._candidate: RestMeasurement | None = None
+        self._pending: deque[tuple[float, MotionSums]] = deque()  # (time at rest, interval)
 
     def update(self, span: float, motion: MotionSums) -> RestMeasurement | None:
         """Feed one interval of ``span`` s; the bias measurement of the interval before, if
@@ -101,9 +108,22 @@ class RestDetector:
         self.time_at_rest = self.time_at_rest + span if still else 0.0
         self.at_rest = self.time_at_rest >= p.rest_min_time
         # The measurement is an interval's mean rate with the standard error of its measured
-        # spread; it is fused one interval late, once the next interval is at rest too, so an
-        # interval at the onset of motion (still below the thresholds) is never taken for bias.
-        confirmed = self._candidate if self.at_rest else None
-        self._candidate = (RestMeasurement(mgx, mgy, mgz, var_g / (3.0 * motion.count))
-                           if self.at_rest else None)
-        return confirmed
+        # spread; it is fused only once the sensor has stayed still for rest_min_time after it
+        # too, so the slow onset of a motion (still below the thresholds) is never taken for
+        # bias, as the slow end of one is not (at_rest needs rest_min_time before it).
+        pending = self._pending
+        if not self.at_rest:
+            pending.clear()
+            return None
+        pending.append((self.time_at_rest, motion))
+        due = None
+        horizon = self.time_at_rest - max(p.rest_min_time, span)
+        while pending and pending[0][0] <= horizon + 1e-9:  # (rounding of the sums)
+            _, m = pending.popleft()  # (more than one are due when the spans vary: pooled)
+            due = m if due is None else MotionSums(*map(operator.add, due, m))
+        if due is None:
+            return None
+        inv = 1.0 / due.count
+        mgx, mgy, mgz = due.gyro_x * inv, due.gyro_y * inv, due.gyro_z * inv
+        var_g = max(due.gyro_square * inv - (mgx * mgx + mgy * mgy + mgz * mgz), 0.0)
+        return RestMeasurement(mgx, mgy, mgz, var_g / (3.0 * due.count))
