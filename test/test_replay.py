@@ -1,6 +1,6 @@
 """Bundled bags replayed over real DDS into the real node, in-process (no launch).
 
-The node (:class:`AttitudeEstimatorNode`, default parameters: best-effort input) and a
+The node (:class:`AttitudeEstimatorNode`, default parameters but a reliable input) and a
 collector of ``/attitude`` spin in an executor thread; :func:`replay.play` publishes the bag
 from the test thread. The live outputs must equal the offline batch (``estimate_batch`` on
 ``bags.load_bag``) sample for sample, and score the same as ``evaluate``.
@@ -37,7 +37,7 @@ from attitude_estimator.ros.node import AttitudeEstimatorNode
 ROOT = Path(__file__).resolve().parents[1]
 BAGS = ROOT / "bags"
 REPLAY_RATE = 4.0  # × real time
-INPUT_QUEUE_DEPTH = 100_000  # the node's best-effort input queue: no overflow while it catches up
+INPUT_QUEUE_DEPTH = 100_000  # the node's input queue: no overflow while it catches up
 TIMEOUT = 30.0
 
 
@@ -55,12 +55,15 @@ class Live:
     """Node + ``/attitude`` collector spinning in a thread, and a player node."""
 
     def __init__(self, imu_topic: str | None = None, use_mag: bool = False) -> None:
-        # default best-effort input, but a queue deep enough for the executor to catch up;
+        # a reliable input (the player publishes reliably; best effort lost 3 % of a bag on a
+        # loaded CI host, and bit-for-bit needs every sample) with a queue deep enough for the
+        # executor to catch up;
         # `imu_topic` remaps the node's input as a user would for a MAVROS bag. The bags carry
         # /imu/mag: `use_mag` false compares the 6D estimate that evaluate scores.
         remap = ["--ros-args", "-r", f"imu/data_raw:={imu_topic}"] if imu_topic else None
         self.node = AttitudeEstimatorNode(
             parameter_overrides=[Parameter("qos_depth", value=INPUT_QUEUE_DEPTH),
+                                 Parameter("qos_reliability", value="reliable"),
                                  Parameter("use_mag", value=use_mag)],
             cli_args=remap)
         self.imu_topic = imu_topic or "/imu/data_raw"
