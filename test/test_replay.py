@@ -26,7 +26,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from attitude_estimator.core.batch import estimate_batch
-from attitude_estimator.data.bags import bag_time_span, load_bag
+from attitude_estimator.data.bags import bag_time_span, load_bag, message_counts
 from attitude_estimator.data.estimates_csv import read_estimates
 from attitude_estimator.data.ros_convention import quaternion_from_ros, stamp_to_nanoseconds
 from attitude_estimator.evaluation import metrics, trial
@@ -37,6 +37,7 @@ from attitude_estimator.ros.node import AttitudeEstimatorNode
 ROOT = Path(__file__).resolve().parents[1]
 BAGS = ROOT / "bags"
 REPLAY_RATE = 4.0  # × real time
+MAX_LEAD = 300  # IMU messages the player may run ahead of the node
 INPUT_QUEUE_DEPTH = 100_000  # the node's input queue: no overflow while it catches up
 TIMEOUT = 30.0
 
@@ -82,8 +83,24 @@ class Live:
                         and self.collector.count_publishers("/attitude") >= 1)
 
     def play(self, bag: Path, **kwargs: object) -> replay.PlaybackSummary:
+        """Replay at REPLAY_RATE, but never more than MAX_LEAD IMU messages ahead of what the
+        node has received (a loaded host slows the node below 4× real time: both best effort
+        and the player's 1000-deep reliable history then lost messages, 3–25 % of a bag)."""
+        counts = message_counts(bag)
+        played = kwargs.get("topics") or list(counts)
+        imu_share = counts.get(self.imu_topic, 0) / max(sum(counts[t] for t in played), 1)
+        published = 0
+
+        def keep_pace(n: int) -> None:
+            nonlocal published
+            published += n
+            deadline = time.monotonic() + TIMEOUT
+            while (published * imu_share - self.node.counts["received"] > MAX_LEAD
+                   and time.monotonic() < deadline):
+                time.sleep(0.001)
+
         return replay.play(bag, self.player, rate=REPLAY_RATE, delay=0.0,
-                           ready=self.matched, **kwargs)
+                           ready=self.matched, progress=keep_pace, **kwargs)
 
     def matched(self) -> bool:
         """The node sees the player's IMU publisher (and, when it uses the magnetometer, the
