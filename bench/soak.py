@@ -168,8 +168,8 @@ def run_soak(ros_node: object, seconds: float, rate: float = 1000.0, malformed: 
     pairs = _read_stamps(stale_pairs)
     unseen_stale = {s for s, ref in zip(pairs[::2], pairs[1::2], strict=True) if ref not in seen}
     from_unseen_stale = sum(n for s, n in seen.items() if s in unseen_stale)
-    from_malformed = sum(n for s, n in seen.items()
-                         if s not in good_set | degraded | unseen_stale) + sum(
+    accounted = good_set | degraded | unseen_stale  # (once: not per output)
+    from_malformed = sum(n for s, n in seen.items() if s not in accounted) + sum(
         n - 1 for n in seen.values() if n > 1)
     from_degraded = sum(n for s, n in seen.items() if s in degraded)
     # recovery: first clean-phase output from which on every output is within 1° of level

@@ -56,6 +56,14 @@ class RestMeasurement(NamedTuple):
     variance: float
 
 
+def rate_statistics(m: MotionSums) -> tuple[float, float, float, float]:
+    """Mean rate (rad/s, per axis) and the variance about it (rad²/s², summed over the axes)
+    of the samples summed in ``m``."""
+    inv = 1.0 / m.count
+    mx, my, mz = m.gyro_x * inv, m.gyro_y * inv, m.gyro_z * inv
+    return mx, my, mz, max(m.gyro_square * inv - (mx * mx + my * my + mz * mz), 0.0)
+
+
 class RestDetector:
     """Detects rest from interval statistics (see module docstring)."""
 
@@ -71,13 +79,12 @@ class RestDetector:
         self._pending: deque[tuple[float, MotionSums]] = deque()  # (time at rest, interval)
 
     def update(self, span: float, motion: MotionSums) -> RestMeasurement | None:
-        """Feed one interval of ``span`` s; the bias measurement of the interval before, if
-        both were at rest."""
+        """Feed one interval of ``span`` s; the bias measurement of the earlier rest intervals
+        that now have ``rest_min_time`` of stillness after them (pooled), if any."""
         p = self.params
         inv = 1.0 / motion.count
-        mgx, mgy, mgz = motion.gyro_x * inv, motion.gyro_y * inv, motion.gyro_z * inv
+        mgx, mgy, mgz, var_g = rate_statistics(motion)
         max_, may, maz = motion.accel_x * inv, motion.accel_y * inv, motion.accel_z * inv
-        var_g = max(motion.gyro_square * inv - (mgx * mgx + mgy * mgy + mgz * mgz), 0.0)
         var_a = max(motion.accel_square * inv - (max_ * max_ + may * may + maz * maz), 0.0)
         ref = self.reference
         snap_g = (SNAP * p.rest_rate_threshold) ** 2
@@ -123,7 +130,5 @@ class RestDetector:
             due = m if due is None else MotionSums(*map(operator.add, due, m))
         if due is None:
             return None
-        inv = 1.0 / due.count
-        mgx, mgy, mgz = due.gyro_x * inv, due.gyro_y * inv, due.gyro_z * inv
-        var_g = max(due.gyro_square * inv - (mgx * mgx + mgy * mgy + mgz * mgz), 0.0)
+        mgx, mgy, mgz, var_g = rate_statistics(due)
         return RestMeasurement(mgx, mgy, mgz, var_g / (3.0 * due.count))
