@@ -1,4 +1,4 @@
-"""The layers are real: folders, import direction, ROS confinement, file size.
+"""The layers are real: folders, import direction, ROS confinement; functions stay small.
 
 ``attitude_estimator/{core,data,evaluation,ros}``: core (numpy + filterpy) ← data (no rclpy) ←
 evaluation (no rclpy) ← ros (everything that touches rclpy or a ROS message package). Every
@@ -22,7 +22,10 @@ PACKAGE = "attitude_estimator"
 LAYERS = {"core": 0, "data": 1, "evaluation": 2, "ros": 3}
 """Rank of each subpackage: a module may import only modules of its own or a lower rank."""
 ROS_LAYER = "ros"
-MAX_LINES = 450
+MAX_FUNCTION_LINES = 60
+"""No function (or method) of the package is longer, from ``def`` to its last line."""
+MAX_COMPLEXITY = 12
+"""McCabe complexity bound (ruff's C901), the same as ``[tool.ruff.lint.mccabe]``."""
 ROS_PACKAGES = ("rclpy", "rcl_interfaces", "builtin_interfaces", "rosidl_runtime_py",
                 "rosgraph_msgs", "tf2_ros", "launch", "launch_ros", "ament_index_python")
 """Top-level packages that only the ros layer may import (plus every ``*_msgs`` / ``*_srvs``)."""
@@ -133,9 +136,31 @@ def ros_outside_ros_layer(mods: dict[str, Path]) -> list[str]:
                   for i in imports(m, p) if _is_ros_package(i))
 
 
-def long_files(mods: dict[str, Path]) -> list[str]:
-    return sorted(f"{p.relative_to(ROOT) if p.is_relative_to(ROOT) else p}: {n} lines"
-                  for p in mods.values() if (n := len(p.read_text().splitlines())) > MAX_LINES)
+def _shown(path: Path) -> str:
+    return str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path)
+
+
+def long_functions(mods: dict[str, Path]) -> list[str]:
+    """``file:line name: N lines`` of every function over :data:`MAX_FUNCTION_LINES`."""
+    found = []
+    for path in mods.values():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    found.append(f"{_shown(path)}:{node.lineno} {node.name}: {n} lines")
+    return sorted(found)
+
+
+def complex_functions(mods: dict[str, Path]) -> list[str]:
+    """ruff's C901 findings (McCabe complexity over :data:`MAX_COMPLEXITY`) in ``mods``."""
+    result = subprocess.run(
+        [sys.executable, "-m", "ruff", "check", "--no-cache", "--isolated", "--select", "C901",
+         "--config", f"lint.mccabe.max-complexity={MAX_COMPLEXITY}",
+         "--output-format", "concise", *map(str, mods.values())],
+        capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert result.returncode in (0, 1), result.stderr
+    return sorted(line for line in result.stdout.splitlines() if "C901" in line)
 
 
 # ------------------------------------------------------------------ the real package
@@ -160,8 +185,12 @@ def test_only_the_ros_layer_touches_ros() -> None:
     assert ros_outside_ros_layer(MODULES) == []
 
 
-def test_no_source_file_over_the_limit() -> None:
-    assert long_files(MODULES) == []
+def test_no_function_over_the_limit() -> None:
+    assert long_functions(MODULES) == []
+
+
+def test_no_function_over_the_complexity_bound() -> None:
+    assert complex_functions(MODULES) == []
 
 
 def _import_blocked(names: list[str], blocked: list[str]) -> subprocess.CompletedProcess:
@@ -205,7 +234,9 @@ def broken(tmp_path: Path) -> dict[str, Path]:
         "core/a.py": "from attitude_estimator.data import b\n",  # upward
         "data/__init__.py": "",
         "data/b.py": "def f():\n    import rclpy\n    from . import c\n",  # ROS, lazy import
-        "data/c.py": "from .b import f\n" + "x = 1\n" * MAX_LINES,  # cycle b ↔ c, long
+        "data/c.py": ("from .b import f\n\n\ndef g(x):\n"  # cycle b ↔ c, long, complex
+                      + "".join(f"    if x == {i}:\n        return {i}\n"
+                                for i in range(MAX_FUNCTION_LINES // 2))),
         "evaluation/__init__.py": "",
         "ros/__init__.py": "",
         "ros/node.py": "import rclpy\nfrom attitude_estimator.core import a\n",  # allowed
@@ -223,4 +254,5 @@ def test_checkers_find_each_broken_rule(broken: dict[str, Path]) -> None:
         f"{PACKAGE}.core.a (core) imports upward {PACKAGE}.data.b (data)"]
     assert [f"{PACKAGE}.data.b", f"{PACKAGE}.data.c", f"{PACKAGE}.data.b"] in cycles(broken)
     assert ros_outside_ros_layer(broken) == [f"{PACKAGE}.data.b imports rclpy"]
-    assert [line.split(":")[0].endswith("c.py") for line in long_files(broken)] == [True]
+    assert [line.split(":")[0].endswith("c.py") for line in long_functions(broken)] == [True]
+    assert [line.split(":")[0].endswith("c.py") for line in complex_functions(broken)] == [True]

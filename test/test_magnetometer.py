@@ -31,6 +31,7 @@ from mag_streams import (
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.batch import estimate_batch
 from attitude_estimator.core.estimator import AttitudeEstimator
+from attitude_estimator.core.heading import HeadingFusion
 from attitude_estimator.core.magnetometer import MagState, wrap_angle
 from attitude_estimator.core.outcome import (
     MagOutcome,
@@ -193,7 +194,9 @@ def test_heading_update_never_tilts_and_leaves_the_bias() -> None:
     for _ in range(50):
         up0, bias0, P0_ = up_in_sensor(est._q), est.gyro_bias, est._filter.P.copy()
         psi0 = yaw_of(est._q)
-        est._fuse_heading(*rng.normal(0.0, 40e-6, 3), 0.04)
+        psi = est._heading._fuse(*rng.normal(0.0, 40e-6, 3), 0.04, est._filter)
+        if psi is not None:
+            est._turn_heading(psi)
         assert est.gyro_bias == bias0
         np.testing.assert_allclose(up_in_sensor(est._q), up0, atol=1e-14)
         dpsi = wrap_angle(yaw_of(est._q) - psi0)
@@ -210,11 +213,12 @@ def test_field_sum_is_turned_by_the_gravity_correction() -> None:
     measurement must see them as q after it does: m̄ ← c m̄ (here c = 0.1 rad about up)."""
     est = AttitudeEstimator()
     stand_still(est, 0.0, 1.0, mag_every=10 ** 9)  # aligned tilt, heading unknown (P_zz ≈ π²)
-    est._mag_sum = (*FIELD, 0.04)
+    est._heading._sum = (*FIELD, 0.04)
     q = est._q
     half = 0.5 * 0.1
     before = quat.multiply(np.array([math.cos(half), 0.0, 0.0, -math.sin(half)]), np.array(q))
-    est._correct_heading(tuple(before.tolist()))  # as if c = q ⊗ before* had just been applied
+    # as if c = q ⊗ before* had just been applied
+    est._heading.correct(tuple(before.tolist()), q, est._filter)
     assert est.magnetometer_status().innovation == pytest.approx(-0.1, abs=1e-9)
 
 
@@ -301,10 +305,10 @@ def test_without_magnetometer_samples_the_heading_step_never_runs(
     that touches the state) is never called without magnetometer samples."""
     t, _, gyro, accel = tumble(4.0, seed=3)
 
-    def never(self: AttitudeEstimator, q_before: tuple) -> None:
+    def never(self: HeadingFusion, *args: object) -> None:
         raise AssertionError("heading step without magnetometer samples")
 
-    monkeypatch.setattr(AttitudeEstimator, "_correct_heading", never)
+    monkeypatch.setattr(HeadingFusion, "correct", never)
     r = estimate_batch(t, gyro, accel, EstimatorParameters(gyro_latency=0.004))
     assert all(o.accepted for o in r.outcomes)
 

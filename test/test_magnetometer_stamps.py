@@ -231,6 +231,6 @@ def test_garbage_magnetometer_never_breaks_the_estimate() -> None:
         assert np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-9
         assert np.all(np.isfinite(est.covariance()))
     outcomes = {MagOutcome(k) for k, n in est.mag_counts.items() if n}
-    assert sum(est.mag_counts.values()) + len(est._mag_queue) == len(range(0, 4000, 3))
+    assert sum(est.mag_counts.values()) + est._heading.queued == len(range(0, 4000, 3))
     assert {MagOutcome.NON_FINITE, MagOutcome.RANGE, MagOutcome.STALE} <= outcomes
     assert outcomes & {MagOutcome.USED, MagOutcome.LEARNING, MagOutcome.DISTURBED}

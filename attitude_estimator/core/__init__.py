@@ -1,13 +1,16 @@
 """The estimator core: numpy + filterpy only, no ROS, no file formats.
 
-One module per concept: :mod:`.quaternion` (the paper's algebra, numpy), :mod:`.scalar` (its
+:mod:`.estimator` is the algorithm: :meth:`AttitudeEstimator.update` judges a sample and its
+stamp, then steps it through parts that own their state, in this order: :mod:`.stamps` (stamp
+sequencing), :mod:`.propagation` (the step's rate, its integration by eq 1.10, the output
+predicted by the gyro latency), :mod:`.gravity` (the world-frame gravity low-pass and its shock
+episodes), :mod:`.ekf` (the error-state Kalman filter, with :mod:`.rest` detection),
+:mod:`.realign` (gross-error recovery) and :mod:`.heading` with :mod:`.magnetometer` (the 9D
+heading). Around them: :mod:`.quaternion` (the paper's algebra, numpy), :mod:`.scalar` (its
 hot-path float copies), :mod:`.parameters` (every parameter with unit, range and default),
 :mod:`.frames` (the world-frame table), :mod:`.outcome` (what happened to a sample),
-:mod:`.interval` (named per-interval sums and low-pass state), :mod:`.estimator` (the per-sample
-hot path), :mod:`.ekf` (the error-state Kalman filter), :mod:`.rest` (rest detection),
-:mod:`.shock` (shock episodes), :mod:`.realign` (gross-error recovery), :mod:`.stamps`
-(stamp sequencing), :mod:`.heading` and :mod:`.magnetometer` (the 9D heading) and
-:mod:`.batch` (whole recordings through the same code).
+:mod:`.interval` (what is summed over one correction interval) and :mod:`.batch` (whole
+recordings through the same code).
 """
 
 from attitude_estimator.core.batch import BatchResult, estimate_batch

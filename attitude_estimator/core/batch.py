@@ -22,6 +22,8 @@ from attitude_estimator.core.parameters import EstimatorParameters
 
 CHUNK = 1 << 16
 """Samples per chunk: bounds the memory of the per-sample Python objects on long recordings."""
+_NAN4 = (math.nan,) * 4
+_NAN3 = (math.nan,) * 3
 
 
 @dataclass
@@ -78,66 +80,97 @@ def estimate_batch(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
     says (the estimator then holds each until the IMU stream passes ``stamp + mag_hold``, as
     it does in the node; the rows stay one per IMU sample). Without it the run is the 6D one.
     """
+    t, g, a = _imu_arrays(stamps, gyro, accel)
+    est = AttitudeEstimator(params)
+    feed = _MagnetometerFeed(est, t, mag_stamps, mag)
+    n = len(t)
+    q = np.empty((n, 4))
+    cov = np.empty((n, 3, 3))
+    biases = np.empty((n, 3))
+    outcomes: list[Outcome] = []
+    for start in range(0, n, CHUNK):
+        stop = min(n, start + CHUNK)
+        snaps = _run_chunk(est, feed, t[start:stop].tolist(), g[start:stop].tolist(),
+                           a[start:stop].tolist(), feed.fed[start:stop], outcomes)
+        q[start:stop] = [_NAN4 if s is None else s.orientation for s in snaps]
+        biases[start:stop] = [_NAN3 if s is None else s.gyro_bias for s in snaps]
+        cov[start:stop] = est.covariances_of(snaps)
+    frame = est.frame
+    return BatchResult(frame.orientations(q), frame.covariance(cov), outcomes, biases,
+                       feed.finish())
+
+
+def _imu_arrays(stamps: ArrayLike, gyro: ArrayLike, accel: ArrayLike
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(stamps (N,), gyro (N, 3), accel (N, 3))`` as float arrays, lengths checked."""
     t = np.asarray(stamps, dtype=float).reshape(-1)
     g = np.asarray(gyro, dtype=float).reshape(-1, 3)
     a = np.asarray(accel, dtype=float).reshape(-1, 3)
     if not len(t) == len(g) == len(a):
         raise ValueError(f"length mismatch: stamps {len(t)}, gyro {len(g)}, accel {len(a)}")
-    if (mag is None) != (mag_stamps is None):
-        raise ValueError("mag_stamps and mag go together")
-    est = AttitudeEstimator(params)
-    n = len(t)
-    mag_outcomes: list[MagOutcome] | None = None
-    if mag is not None:
-        mt = np.asarray(mag_stamps, dtype=float).reshape(-1).tolist()
-        mf = np.asarray(mag, dtype=float).reshape(-1, 3).tolist()
-        if len(mt) != len(mf):
-            raise ValueError(f"length mismatch: mag_stamps {len(mt)}, mag {len(mf)}")
-        fed = interleave(t.tolist(), mt)
+    return t, g, a
+
+
+class _MagnetometerFeed:
+    """The magnetometer samples of a batch run, handed to the estimator in stamp order.
+
+    ``fed[i]``: how many go in before IMU sample ``i`` (:func:`interleave`); :meth:`up_to`
+    feeds them, :meth:`finish` the rest and returns their outcomes in input order (None in 6D).
+    """
+
+    def __init__(self, est: AttitudeEstimator, imu_stamps: NDArray[np.float64],
+                 mag_stamps: ArrayLike | None, mag: ArrayLike | None) -> None:
+        if (mag is None) != (mag_stamps is None):
+            raise ValueError("mag_stamps and mag go together")
+        self._est = est
+        self._next = 0
+        self.on = mag is not None
+        if not self.on:
+            self._stamps: list[float] = []
+            self._fields: list[list[float]] = []
+            self.fed = [0] * len(imu_stamps)
+            return
+        self._stamps = np.asarray(mag_stamps, dtype=float).reshape(-1).tolist()
+        self._fields = np.asarray(mag, dtype=float).reshape(-1, 3).tolist()
+        if len(self._stamps) != len(self._fields):
+            raise ValueError(f"length mismatch: mag_stamps {len(self._stamps)}, "
+                             f"mag {len(self._fields)}")
+        self.fed = interleave(imu_stamps.tolist(), self._stamps)
         est.mag_log = []
-        update_mag = est.update_magnetometer
-    else:
-        mt, mf, fed = [], [], [0] * n
-    q = np.empty((n, 4))
-    cov = np.empty((n, 3, 3))
-    biases = np.empty((n, 3))
-    outcomes: list[Outcome] = []
-    nan4 = (math.nan,) * 4
-    nan3 = (math.nan,) * 3
+
+    def up_to(self, count: int) -> None:
+        """Feed the samples before number ``count``."""
+        update = self._est.update_magnetometer
+        j = self._next
+        while j < count:
+            update(self._stamps[j], *self._fields[j])
+            j += 1
+        self._next = j
+
+    def finish(self) -> list[MagOutcome] | None:
+        """Feed those after the last IMU sample (they change no row, but get an outcome); the
+        outcomes in input order, ``QUEUED`` for samples still waiting for the IMU stream."""
+        if not self.on:
+            return None
+        self.up_to(len(self._stamps))
+        outcomes = [MagOutcome.QUEUED] * len(self._stamps)
+        log = self._est.mag_log or []
+        for sequence, outcome in log:
+            outcomes[sequence] = outcome
+        self._est.mag_log = None
+        return outcomes
+
+
+def _run_chunk(est: AttitudeEstimator, feed: _MagnetometerFeed, stamps: list[float],
+               gyro: list[list[float]], accel: list[list[float]], fed: list[int],
+               outcomes: list[Outcome]) -> list[Snapshot | None]:
+    """Feed one chunk of samples (appending their outcomes); the snapshot after each."""
     update = est.update
     snapshot = est.snapshot
-    j = 0
-    for start in range(0, n, CHUNK):
-        stop = min(n, start + CHUNK)
-        quats: list[tuple[float, ...]] = []
-        bias: list[tuple[float, ...]] = []
-        snaps: list[Snapshot | None] = []
-        for ti, (gx, gy, gz), (ax, ay, az), jn in zip(
-                t[start:stop].tolist(), g[start:stop].tolist(), a[start:stop].tolist(),
-                fed[start:stop], strict=True):
-            while j < jn:
-                update_mag(mt[j], *mf[j])
-                j += 1
-            outcomes.append(update(ti, gx, gy, gz, ax, ay, az))
-            snap = snapshot()
-            snaps.append(snap)
-            if snap is not None:
-                quats.append(snap.orientation)
-                bias.append(snap.gyro_bias)
-            else:
-                quats.append(nan4)
-                bias.append(nan3)
-        q[start:stop] = quats
-        biases[start:stop] = bias
-        cov[start:stop] = est.covariances_of(snaps)
-    while j < len(mt):  # after the last IMU sample: they change no row, but get an outcome
-        update_mag(mt[j], *mf[j])
-        j += 1
-    if mag is not None:  # in input order; samples still waiting for the IMU stay QUEUED
-        mag_outcomes = [MagOutcome.QUEUED] * len(mt)
-        for sequence, outcome in est.mag_log:
-            mag_outcomes[sequence] = outcome
-        est.mag_log = None
-    frame = est.frame
-    return BatchResult(frame.orientations(q), frame.covariance(cov), outcomes, biases,
-                       mag_outcomes)
+    snaps: list[Snapshot | None] = []
+    for ti, (gx, gy, gz), (ax, ay, az), jn in zip(stamps, gyro, accel, fed, strict=True):
+        if feed.on:
+            feed.up_to(jn)
+        outcomes.append(update(ti, gx, gy, gz, ax, ay, az))
+        snaps.append(snapshot())
+    return snaps

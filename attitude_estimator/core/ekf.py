@@ -56,7 +56,11 @@ from numpy.typing import NDArray
 
 from attitude_estimator.core.interval import MotionSums, TransitionSums
 from attitude_estimator.core.parameters import EstimatorParameters, low_pass_constants
-from attitude_estimator.core.rest import RestDetector
+from attitude_estimator.core.rest import RestDetector, RestMeasurement
+from attitude_estimator.core.scalar import Vector
+
+Array = float | NDArray[np.float64]
+"""A float, or an array of them (:func:`_transition_entries` serves both)."""
 
 
 class Correction(NamedTuple):
@@ -101,14 +105,24 @@ def small_inverse(S: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.linalg.inv(S)
 
 
+def _transition_entries(T: Array, sxx: Array, syy: Array, szz: Array, sxy: Array, sxz: Array,
+                        syz: Array, swx: Array, swy: Array, swz: Array) -> tuple[Array, ...]:
+    """The nine entries of ``M = Σ R(q_k) Δt_k`` (row by row) from the :class:`TransitionSums`
+    fields, for floats or for arrays of them alike."""
+    return (T - 2.0 * (syy + szz), 2.0 * (sxy - swz), 2.0 * (sxz + swy),
+            2.0 * (sxy + swz), T - 2.0 * (sxx + szz), 2.0 * (syz - swx),
+            2.0 * (sxz - swy), 2.0 * (syz + swx), T - 2.0 * (sxx + syy))
+
+
 def transition_matrix(sums: TransitionSums) -> NDArray[np.float64]:
     """``M = Σ R(q_k) Δt_k`` (3×3, s) from the interval's :class:`TransitionSums`."""
-    T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = sums
-    return np.array([  # (a flat list and a reshape: half the cost of nested lists)
-        T - 2.0 * (syy + szz), 2.0 * (sxy - swz), 2.0 * (sxz + swy),
-        2.0 * (sxy + swz), T - 2.0 * (sxx + szz), 2.0 * (syz - swx),
-        2.0 * (sxz - swy), 2.0 * (syz + swx), T - 2.0 * (sxx + syy),
-    ]).reshape(3, 3)
+    # (a flat list and a reshape: half the cost of nested lists)
+    return np.array(_transition_entries(*sums)).reshape(3, 3)
+
+
+def transition_matrices(sums: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``M`` of each row of ``sums`` ((N, 10) :class:`TransitionSums` fields): (N, 3, 3), s."""
+    return np.stack(_transition_entries(*sums.T), axis=-1).reshape(-1, 3, 3)
 
 
 class GravityEkf:
@@ -202,18 +216,9 @@ class GravityEkf:
         if not idx:
             return out
         P = np.array([snaps[i][0] for i in idx])
-        a = np.array([snaps[i][1] for i in idx])
-        T, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = a.T
-        M = np.empty((len(idx), 3, 3))
-        M[:, 0, 0] = T - 2 * (syy + szz)
-        M[:, 0, 1] = 2 * (sxy - swz)
-        M[:, 0, 2] = 2 * (sxz + swy)
-        M[:, 1, 0] = 2 * (sxy + swz)
-        M[:, 1, 1] = T - 2 * (sxx + szz)
-        M[:, 1, 2] = 2 * (syz - swx)
-        M[:, 2, 0] = 2 * (sxz - swy)
-        M[:, 2, 1] = 2 * (syz + swx)
-        M[:, 2, 2] = T - 2 * (sxx + syy)
+        sums = np.array([snaps[i][1] for i in idx])
+        T = sums[:, 0]
+        M = transition_matrices(sums)
         Mt = M.transpose(0, 2, 1)
         Ptb = P[:, :3, 3:] @ Mt
         C = (P[:, :3, :3] - Ptb - Ptb.transpose(0, 2, 1) + M @ P[:, 3:, 3:] @ Mt
@@ -227,16 +232,15 @@ class GravityEkf:
         """The rest detector's verdict at the last correction."""
         return self.rest.at_rest
 
-    def correct(self, sums: TransitionSums, motion: MotionSums,
-                gravity_lp: tuple[float, float, float], bias: tuple[float, float, float],
+    def correct(self, sums: TransitionSums, motion: MotionSums, gravity: Vector, bias: Vector,
                 hold: bool = False, trusted: bool = False) -> Correction | None:
-        """Predict over the interval, fuse gravity (and the rest bias); ``hold`` skips gravity,
-        ``trusted`` (a quasi-static interval) skips the soft innovation gate.
+        """Predict over the interval, fuse the gravity direction (and the rest bias).
 
-        Returns the :class:`Correction` to apply, or None if nothing was fused (the covariance
-        is still propagated).
+        ``gravity`` is the low-passed world-frame specific force (m/s²), ``bias`` the current
+        gyro bias (rad/s); ``hold`` skips gravity, ``trusted`` (a quasi-static interval) skips
+        its soft innovation gate. Returns the :class:`Correction` to apply, or None if nothing
+        was fused (the covariance is still propagated).
         """
-        p = self.params
         T = sums.span
         self._time += T
         kf = self._kf
@@ -248,55 +252,17 @@ class GravityEkf:
         kf.F = F
         kf.Q = Q
         kf.predict()
-        # ---- lag of the low-pass: its content is a weighted mean of past attitude errors,
-        # δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb, so LP_i ≈ δθ + Λ_i δb with Λ_i = S − LP_i[S].
-        # Recursively at the correction rate, with the low-pass step of .interval
-        # (low_pass_step, feedback κ): S ← S + M, i.e. Λ_i ← Λ_i + M, then
-        # Λ1 ← Λ1 − k (Λ2 − κ (Λ2 − Λ1)) and Λ2 ← Λ2 − k (Λ2 − Λ1) with the new Λ1 (κ = 1:
-        # two cascaded stages); both at once as (Λ1, Λ2) ← A (Λ1 + M, Λ2 + M):
-        self._n_corr += 1
-        stage_tau, kappa = self._stage_tau, self._kappa
-        k = min(1.0, T / stage_tau) if stage_tau > 0 else 1.0
-        averaging = self._time <= p.init_time and 1.0 / self._n_corr > k
-        if averaging:
-            k = 1.0 / self._n_corr
-        a, b = 1.0 - k * kappa, -k * (1.0 - kappa)  # Λ1 = a (Λ1 + M) + b (Λ2 + M)
-        mixing = (np.array([a, b, a, b]) if averaging  # stage 2 copies stage 1
-                  else np.array([a, b, k * a, 1.0 - k + k * b])).reshape(2, 2)
-        lags = self._lags = (mixing @ (self._lags + M).reshape(2, 9)).reshape(2, 3, 3)
-        lag2 = lags[1]
+        lags = self._update_lags(M, T)
         rest_rate = self.rest.update(T, motion)
-        # ---- gravity direction (skipped when the interval's mean specific force is far from g;
-        # the vector mean lets vibration average out)
-        inv_n = 1.0 / motion.count
-        mean_a = math.sqrt((motion.accel_x * inv_n) ** 2 + (motion.accel_y * inv_n) ** 2
-                           + (motion.accel_z * inv_n) ** 2)
-        m_dev = abs(mean_a - p.gravity) / p.gravity
-        gx, gy, gz = gravity_lp
+        gx, gy, gz = gravity
         gn = math.sqrt(gx * gx + gy * gy + gz * gz)
-        self.gating_active = hold or m_dev > p.gate_accel_deviation or gn <= 0.0
+        self.gating_active = hold or self._far_from_gravity(motion) or gn <= 0.0
         fused = False
         if not self.gating_active:
-            zx, zy = gx / gn, gy / gn
-            r = p.gravity_direction_noise ** 2 / T
-            (l00, l01, l02), (l10, l11, l12) = lag2[:2].tolist()  # H = [H_θ, H_θ Λ₂]
-            H = np.array([0.0, -1.0, 0.0, -l10, -l11, -l12, 1.0, 0.0, 0.0, l00, l01, l02]
-                         ).reshape(2, 6)
-            S = H @ kf.P @ H.T
-            s00, s01, s11 = S[0, 0] + r, S[0, 1], S[1, 1] + r
-            d2 = (s11 * zx * zx - 2.0 * s01 * zx * zy + s00 * zy * zy) / (s00 * s11 - s01 * s01)
-            gate2 = p.innovation_gate ** 2
-            if d2 > gate2 and not trusted:  # soft gate: inflate the noise so the innovation
-                # sits at the gate; not when the interval was quasi-static (then ā is gravity)
-                r *= d2 / gate2
-            kf.R = _IDENTITY2 * r  # (as kf.R, not R=: filterpy tests a given R for a scalar)
-            kf.update(np.array([zx, zy]).reshape(2, 1), H=H)
+            self._fuse_gravity(gx / gn, gy / gn, lags[1], T, trusted)
             fused = True
-        # ---- gyro bias at rest
         if rest_rate is not None:
-            kf.R = _IDENTITY3 * (rest_rate.variance + p.rest_rate_sigma ** 2)
-            kf.update(np.array([rest_rate.gyro_x - bias[0], rest_rate.gyro_y - bias[1],
-                                rest_rate.gyro_z - bias[2]]).reshape(3, 1), H=_H_BIAS)
+            self._fuse_rest(rest_rate, bias)
             fused = True
         x = kf.x.reshape(6)
         P = kf.P + kf.P.T  # symmetrised (a new array: snapshots hold the old one)
@@ -304,13 +270,81 @@ class GravityEkf:
         self.P = P
         if not fused:
             return None
-        bmax = p.gyro_bias_max
-        dbx, dby, dbz = x[3:].tolist()
+        return self._correction(x, lags, bias)
+
+    def _update_lags(self, M: NDArray[np.float64], T: float) -> NDArray[np.float64]:
+        """The low-pass lags ``(Λ1, Λ2)`` (2×3×3, s) after an interval of ``T`` s with
+        transition ``M``.
+
+        The low-pass content is a weighted mean of past attitude errors,
+        ``δθ(t_k) = δθ(t) + (S(t) − S(t_k)) δb``, so ``LP_i ≈ δθ + Λ_i δb`` with
+        ``Λ_i = S − LP_i[S]``. Recursively at the correction rate, with the low-pass step of
+        :func:`.gravity.low_pass_step` (feedback κ): ``S ← S + M``, i.e. ``Λ_i ← Λ_i + M``, then
+        ``Λ1 ← Λ1 − k (Λ2 − κ (Λ2 − Λ1))`` and ``Λ2 ← Λ2 − k (Λ2 − Λ1)`` with the new Λ1
+        (κ = 1: two cascaded stages); both at once as ``(Λ1, Λ2) ← A (Λ1 + M, Λ2 + M)``.
+        """
+        self._n_corr += 1
+        stage_tau, kappa = self._stage_tau, self._kappa
+        k = min(1.0, T / stage_tau) if stage_tau > 0 else 1.0
+        averaging = self._time <= self.params.init_time and 1.0 / self._n_corr > k
+        if averaging:
+            k = 1.0 / self._n_corr
+        a, b = 1.0 - k * kappa, -k * (1.0 - kappa)  # Λ1 = a (Λ1 + M) + b (Λ2 + M)
+        mixing = (np.array([a, b, a, b]) if averaging  # stage 2 copies stage 1
+                  else np.array([a, b, k * a, 1.0 - k + k * b])).reshape(2, 2)
+        self._lags = (mixing @ (self._lags + M).reshape(2, 9)).reshape(2, 3, 3)
+        return self._lags
+
+    def _far_from_gravity(self, motion: MotionSums) -> bool:
+        """True when the interval's mean specific force ``ā`` deviates from ``g`` by more than
+        ``gate_accel_deviation`` (relative): the gravity direction is then skipped (the vector
+        mean lets vibration average out)."""
+        p = self.params
+        inv_n = 1.0 / motion.count
+        mean_a = math.sqrt((motion.accel_x * inv_n) ** 2 + (motion.accel_y * inv_n) ** 2
+                           + (motion.accel_z * inv_n) ** 2)
+        return abs(mean_a - p.gravity) / p.gravity > p.gate_accel_deviation
+
+    def _fuse_gravity(self, zx: float, zy: float, lag2: NDArray[np.float64], T: float,
+                      trusted: bool) -> None:
+        """The gravity direction ``(z_x, z_y)`` (horizontal part of the normalised low-pass
+        output) with ``H = [H_θ, H_θ Λ₂]``, noise ``σ_dir² / T``, soft-gated above
+        ``innovation_gate`` unless the interval was quasi-static (``trusted``: then ā is
+        gravity)."""
+        p = self.params
+        kf = self._kf
+        r = p.gravity_direction_noise ** 2 / T
+        (l00, l01, l02), (l10, l11, l12) = lag2[:2].tolist()
+        H = np.array([0.0, -1.0, 0.0, -l10, -l11, -l12, 1.0, 0.0, 0.0, l00, l01, l02]
+                     ).reshape(2, 6)
+        (s00, s01), (_, s11) = (H @ kf.P @ H.T).tolist()  # H P Hᵀ (as floats)
+        s00 += r
+        s11 += r
+        d2 = (s11 * zx * zx - 2.0 * s01 * zx * zy + s00 * zy * zy) / (s00 * s11 - s01 * s01)
+        gate2 = p.innovation_gate ** 2
+        if d2 > gate2 and not trusted:  # soft gate: the innovation sits at the gate
+            r *= d2 / gate2
+        kf.R = _IDENTITY2 * r  # (as kf.R, not R=: filterpy tests a given R for a scalar)
+        kf.update(np.array([zx, zy]).reshape(2, 1), H=H)
+
+    def _fuse_rest(self, rest_rate: RestMeasurement, bias: Vector) -> None:
+        """The gyro bias measured at rest: ``H = [0, I]``, noise its variance plus
+        ``rest_rate_sigma²``."""
+        kf = self._kf
+        kf.R = _IDENTITY3 * (rest_rate.variance + self.params.rest_rate_sigma ** 2)
+        kf.update(np.array([rest_rate.gyro_x - bias[0], rest_rate.gyro_y - bias[1],
+                            rest_rate.gyro_z - bias[2]]).reshape(3, 1), H=_H_BIAS)
+
+    def _correction(self, x: NDArray[np.float64], lags: NDArray[np.float64],
+                    bias: Vector) -> Correction:
+        """The error state ``x = (δθ, δb)`` as a :class:`Correction` (bias clipped to
+        ``gyro_bias_max``; each low-pass stage's rotation ``δθ + Λ_i δb``)."""
+        bmax = self.params.gyro_bias_max
+        tx, ty, tz, dbx, dby, dbz = x.tolist()
         new_bias = (min(bmax, max(-bmax, bias[0] + dbx)), min(bmax, max(-bmax, bias[1] + dby)),
                     min(bmax, max(-bmax, bias[2] + dbz)))
-        dtheta, dbias = x[:3], x[3:]
-        stage1, stage2 = (dtheta + lags @ dbias).tolist()  # δθ + Λ_i δb
-        return Correction(tuple(dtheta.tolist()), tuple(stage1), tuple(stage2), new_bias)
+        stage1, stage2 = (x[:3] + lags @ x[3:]).tolist()  # δθ + Λ_i δb
+        return Correction((tx, ty, tz), tuple(stage1), tuple(stage2), new_bias)
 
     # ------------------------------------------------------------------ magnetometer heading
     def update_heading(self, z: float, hx: float, hy: float, r: float,

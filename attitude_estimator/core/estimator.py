@@ -19,14 +19,14 @@ State and conventions
 Gravity measurement (VQF's almost-inertial low-pass)
 ----------------------------------------------------
 Each accelerometer sample is rotated into the world frame with the current gyro-propagated
-orientation and low-pass filtered there (second order with two vector states, Butterworth by
-default, DC delay ``accel_lowpass_tau``: :func:`.parameters.low_pass_constants`; a running mean
-during ``init_time`` after (re)initialisation).
-Linear accelerations that average out over ``τ`` cancel, while gravity stays put. The filter's
-corrections rotate the low-pass states along with ``q`` (as VQF's ``q_acc ⊗ LP(q_gyr ⊗ a)``).
-The measurement is the horizontal part of the normalised filtered vector; its content is a
-weighted mean of past attitude errors, modelled as ``δθ + Λ δb`` (see :mod:`.ekf`).
-Shocks and sustained accelerations are taken out of it (:mod:`.shock`); corrections are
+orientation and low-pass filtered there (:mod:`.gravity`: second order, Butterworth by
+default, DC delay ``accel_lowpass_tau``; a running mean during ``init_time`` after
+(re)initialisation). Linear accelerations that average out over ``τ`` cancel, while gravity
+stays put. The filter's corrections rotate the low-pass states along with ``q`` (as VQF's
+``q_acc ⊗ LP(q_gyr ⊗ a)``). The measurement is the horizontal part of the normalised filtered
+vector; its content is a weighted mean of past attitude errors, modelled as ``δθ + Λ δb`` (see
+:mod:`.ekf`). Shocks and sustained accelerations are taken out of it (:mod:`.gravity`);
+corrections are
 skipped while one is under way or the interval's mean specific force deviates from ``g`` by
 more than ``gate_accel_deviation`` (relative), and soft-gated by the innovation's Mahalanobis
 distance (:mod:`.ekf`). Rest detection (:mod:`.rest`) fuses the gyro mean as a direct bias
@@ -40,12 +40,20 @@ Magnetometer (9D heading): :meth:`AttitudeEstimator.update_magnetometer` matches
 to the state by stamp; trusted ones give one heading-only EKF update per correction interval,
 applied as a rotation about world z (never roll/pitch or the bias). See :mod:`.heading`.
 
-Speed
------
+The parts
+---------
+:meth:`AttitudeEstimator.update` judges the sample and its stamp, then :meth:`~AttitudeEstimator.
+_step` runs the algorithm, calling parts that own their state: :class:`.stamps.StampGate`
+(stamp sequencing), :class:`.propagation.StepRate` (the step's rate), the integrator of
+:mod:`.propagation` (eq 1.10), :class:`.propagation.OutputPrediction` (the latency),
+:class:`.gravity.GravityLowPass` (the gravity low-pass and its shock episodes),
+:class:`.ekf.GravityEkf` (the Kalman filter and its :class:`.rest.RestDetector`),
+:class:`.realign.GrossErrorMonitor` and :class:`.heading.HeadingFusion`. The estimate itself
+(``q``, the bias, the stamp) is the estimator's; the parts return corrections and it applies
+them to every world-frame state together.
+
 Per-sample work is pure-Python scalar maths (``math`` on floats; numpy on 3-vectors costs more
-than the maths); the quaternion products of :meth:`AttitudeEstimator.update` are written out
-inline (the same expressions as :func:`.scalar.multiply`). The Kalman algebra (filterpy) runs
-only at ``correction_rate``.
+than the maths). The Kalman algebra (filterpy) runs only at ``correction_rate``.
 """
 
 from __future__ import annotations
@@ -58,19 +66,42 @@ from numpy.typing import NDArray
 
 from attitude_estimator.core.ekf import GravityEkf
 from attitude_estimator.core.frames import WorldFrame, world_frame
-from attitude_estimator.core.heading import HeadingFusion
-from attitude_estimator.core.interval import TransitionSums, level_low_pass
-from attitude_estimator.core.outcome import CORE_OUTCOMES, Outcome
-from attitude_estimator.core.parameters import EstimatorParameters, low_pass_constants
-from attitude_estimator.core.propagation import StatePropagation
+from attitude_estimator.core.gravity import GravityLowPass
+from attitude_estimator.core.heading import HeadingFusion, StateNow
+from attitude_estimator.core.interval import (
+    NO_MOTION,
+    NO_TRANSITION,
+    MotionSums,
+    TransitionSums,
+    add_motion,
+    add_step,
+)
+from attitude_estimator.core.magnetometer import MagnetometerStatus
+from attitude_estimator.core.outcome import CORE_OUTCOMES, MagOutcome, Outcome
+from attitude_estimator.core.parameters import EstimatorParameters
+from attitude_estimator.core.propagation import INTEGRATORS, OutputPrediction, StepRate
 from attitude_estimator.core.realign import GrossErrorMonitor
-from attitude_estimator.core.shock import ShockEpisodes
+from attitude_estimator.core.scalar import (
+    IDENTITY,
+    Quaternion,
+    Vector,
+    half_exp,
+    multiply,
+    normalised,
+    rotate,
+    tilt_quaternion,
+    turn_about_vertical,
+    yaw,
+)
 from attitude_estimator.core.stamps import CONFIRMED, HOLD, StampGate
 
 _USED, _INITIALISED, _RESET, _GAP = Outcome.USED, Outcome.INITIALISED, Outcome.RESET, Outcome.GAP
-_IDENTITY = (1.0, 0.0, 0.0, 0.0)
+_SATURATED, _GYRO_ONLY = Outcome.GYRO_SATURATED, Outcome.GYRO_ONLY
 IMPLAUSIBLE_RATE = 10.0
 """× ``max_rate``: a rate norm beyond this is garbage, not a saturated sensor (rejected)."""
+
+Held = tuple[float, float, float, float, float, float, float, bool]
+"""A sample whose stamp is out of sequence: stamp, rate, specific force, accelerometer usable."""
 
 
 class Snapshot(NamedTuple):
@@ -81,23 +112,26 @@ class Snapshot(NamedTuple):
     since, from which :meth:`GravityEkf.attitude_covariances` gives the covariance now.
     """
 
-    orientation: tuple[float, float, float, float]
-    gyro_bias: tuple[float, float, float]
+    orientation: Quaternion
+    gyro_bias: Vector
     P: NDArray[np.float64]
     sums: TransitionSums
 
 
-class AttitudeEstimator(StatePropagation, HeadingFusion):
+class AttitudeEstimator:
     """Causal attitude estimator fed one IMU sample at a time (see module docstring); magnetometer
     samples through :meth:`update_magnetometer` (:mod:`.heading`)."""
 
     def __init__(self, params: EstimatorParameters | None = None) -> None:
-        self._configure(params if params is not None else EstimatorParameters())
-        self._filter = GravityEkf(self.params)
-        self._shocks = ShockEpisodes(self._shock, self.params.shock_max_velocity)
-        self._monitor = GrossErrorMonitor(self.params)
-        self._gate = StampGate(self.params)
-        self._start_heading()
+        p = params if params is not None else EstimatorParameters()
+        self._gate = StampGate(p)
+        self._rate = StepRate(p)
+        self._output = OutputPrediction(p)
+        self._gravity = GravityLowPass(p)
+        self._filter = GravityEkf(p)
+        self._monitor = GrossErrorMonitor(p)
+        self._heading = HeadingFusion(p)
+        self._configure(p)
         self.reset()
         self.stamp_outliers = 0  # held stamps that the next sample showed to be outliers
         self.counts: dict[str, int] = {o.value: 0 for o in CORE_OUTCOMES}
@@ -112,34 +146,25 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
         """
         switched_on = params.use_ekf and not self.params.use_ekf
         self._configure(params)
+        for part in (self._gate, self._rate, self._output, self._gravity, self._monitor,
+                     self._heading):
+            part.configure(params)
         self._filter.set_parameters(params)
-        self._shocks.configure(self._shock, params.shock_max_velocity)
-        self._monitor.configure(params)
-        self._gate.configure(params)
-        self._configure_heading(params)
         if switched_on and self.initialised:  # the gravity low-pass was idle: restart it level
-            self._low_pass = level_low_pass(self._g)
+            self._gravity.relevel(params.gravity)
 
     def _configure(self, params: EstimatorParameters) -> None:
-        """Derived constants of the hot path (from the validated parameters)."""
+        """The estimator's own constants (from the validated parameters)."""
         self.params = p = params
         self._frame = world_frame(p.world_frame).turned(p.yaw_offset)
         self._ekf = p.use_ekf
-        self._exponential = p.integrator == "exponential"
+        self._integrate = INTEGRATORS[p.integrator]
         self._min_a2 = p.min_accel * p.min_accel
         self._max_a2 = p.max_accel * p.max_accel
         self._max_w2 = p.max_rate * p.max_rate
         self._implausible_w2 = (IMPLAUSIBLE_RATE * p.max_rate) ** 2
-        self._mean_of_ends = p.gyro_sampling == "instantaneous"
-        self._parabolic = p.gyro_interpolation == "parabolic"
-        self._coning = p.gyro_coning
-        self._latency = p.gyro_latency
         self._init_time = p.init_time
-        self._shock = p.shock_threshold * p.gravity
-        self._g = p.gravity
         self._correction_interval = 1.0 / p.correction_rate
-        stage_tau, self._lp_feedback = low_pass_constants(p)
-        self._inv_tau_stage = 1.0 / stage_tau if stage_tau > 0 else 1e300
 
     # ----------------------------------------------------------------------------- state
     def reset(self) -> None:
@@ -148,16 +173,27 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
         self.at_rest = False
         self.gating_active = False
         self._stamp = 0.0
-        self._held: tuple | None = None  # the sample whose stamp is out of sequence
-        self._previous_rate = (0.0, 0.0, 0.0)
-        self._previous_slope: tuple[float, float, float, float] | None = None
+        self._held: Held | None = None  # the sample whose stamp is out of sequence
         self._gate.restart()
-        self._q = self._out = _IDENTITY
-        self._latency_rotation = _IDENTITY
+        self._rate.restart(0.0, 0.0, 0.0)
+        self._q = self._out = IDENTITY
+        self._output.restart()
         self._bias = (0.0, 0.0, 0.0)
         self._filter.reset()
-        self._restart_low_pass(0.0)
-        self._reset_heading()
+        self._restart_filters(0.0)
+        self._heading.reset(self._q)
+
+    def _restart_filters(self, magnitude: float) -> None:
+        """Gravity low-pass (level, ``magnitude`` m/s²), shock-episode and gross-error
+        trackers and the interval sums back to their start (on reset and re-alignment)."""
+        self._gravity.restart(magnitude)
+        self._since_init = 0.0
+        self._monitor.restart()
+        self._clear_interval()
+
+    def _clear_interval(self) -> None:
+        self._transition: TransitionSums = NO_TRANSITION
+        self._motion: MotionSums = NO_MOTION
 
     @property
     def stamp(self) -> float:
@@ -165,12 +201,12 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
         return self._stamp
 
     @property
-    def quaternion(self) -> tuple[float, float, float, float]:
+    def quaternion(self) -> Quaternion:
         """Orientation (w, x, y, z), sensor → world (the ``world_frame`` parameter)."""
         return self._frame.orientation(*self._out)
 
     @property
-    def gyro_bias(self) -> tuple[float, float, float]:
+    def gyro_bias(self) -> Vector:
         """Estimated gyro bias (rad/s, sensor frame), subtracted from the measured rate."""
         return self._bias
 
@@ -201,76 +237,174 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
                ax: float, ay: float, az: float) -> Outcome:
         """Feed one sample: stamp (s), body rate (rad/s), specific force (m/s²).
 
-        Input checks first (non-finite, zero or negative stamp, implausible rate); then the
-        stamp's sequence (:mod:`.stamps`: in sequence, stale, or held until the next sample
-        tells an outlier from a jump); then one step. A specific force that is zero or over
-        ``max_accel`` (free fall, an impact) still propagates with the gyro
-        (:attr:`Outcome.GYRO_ONLY`); a rate over ``max_rate`` is integrated as measured and
-        flagged (:attr:`Outcome.GYRO_SATURATED`).
+        First the magnetometer samples this stamp passes are judged (9D, :mod:`.heading`).
+        Then the sample: non-finite values, a zero or negative stamp and an implausible rate
+        reject it; a rate over ``max_rate`` is integrated as measured and flagged
+        (:attr:`Outcome.GYRO_SATURATED`); a specific force that is zero or over ``max_accel``
+        (free fall, an impact) still propagates with the gyro (:attr:`Outcome.GYRO_ONLY`).
+        Then its stamp (:mod:`.stamps`: in sequence, stale, or held until the next sample
+        tells an outlier from a jump). Then one step of the algorithm (:meth:`_step`).
         """
-        queue = self._mag_queue  # magnetometer samples this one passes (.heading)
-        if queue and queue[0][0] < stamp - self._mag_hold:
-            self._release_magnetometer(stamp)
-        counts = self.counts
-        check = stamp + gx + gy + gz + ax + ay + az
-        if check - check != 0.0 and not all(
-                math.isfinite(v) for v in (stamp, gx, gy, gz, ax, ay, az)):
-            counts["non_finite"] += 1
-            return Outcome.NON_FINITE
-        if stamp <= 0.0:
-            reason = Outcome.ZERO_STAMP if stamp == 0.0 else Outcome.INVALID_STAMP
-            counts[reason.value] += 1
-            return reason
+        heading = self._heading
+        if heading.oldest < stamp - heading.hold:
+            heading.release(stamp, self._now())
+        # ---- judge the sample
         w2 = gx * gx + gy * gy + gz * gz
-        if w2 > self._max_w2:
-            if w2 > self._implausible_w2:
-                counts["rate_range"] += 1
-                return Outcome.RATE_RANGE
-            outcome = Outcome.GYRO_SATURATED
-        else:
-            outcome = _USED
+        check = stamp + gx + gy + gz + ax + ay + az
+        outcome = _USED
+        if check - check != 0.0 or stamp <= 0.0 or w2 > self._max_w2:
+            outcome = self._judge_sample(stamp, gx, gy, gz, ax, ay, az, w2)
+            if outcome is not _USED and outcome is not _SATURATED:
+                return self._count(outcome)
         a2 = ax * ax + ay * ay + az * az
         accel_ok = self._min_a2 <= a2 <= self._max_a2
         if not self.initialised:
-            if not accel_ok:
-                reason = Outcome.ACCEL_ZERO if a2 < self._min_a2 else Outcome.ACCEL_RANGE
-                counts[reason.value] += 1
-                return reason
-            self._initialise(stamp, gx, gy, gz, ax, ay, az, keep_bias=False)
-            counts["initialised"] += 1
-            return _INITIALISED
+            return self._count(self._start(stamp, gx, gy, gz, ax, ay, az, a2, accel_ok))
+        # ---- judge the stamp
+        dt = stamp - self._stamp
+        if self._held is not None or not 0.0 < dt <= self._gate.window:
+            verdict = self._sequence(stamp, gx, gy, gz, ax, ay, az, accel_ok)
+            if verdict is not None:
+                return self._count(verdict)
+            dt = stamp - self._stamp
+        self._gate.stepped(dt)
+        # ---- one step of the algorithm
+        self._step(stamp, dt, gx, gy, gz, ax, ay, az, a2, w2, accel_ok)
+        if outcome is _USED and accel_ok:
+            self.counts["used"] += 1
+            return _USED
+        return self._count(outcome if accel_ok else _GYRO_ONLY)
+
+    def _step(self, stamp: float, dt: float, gx: float, gy: float, gz: float, ax: float,
+              ay: float, az: float, a2: float, w2: float, accel_ok: bool) -> None:
+        """The algorithm, for one in-sequence sample ``dt`` s after the last (rad/s, m/s²;
+        ``a2``, ``w2`` the squared norms)."""
+        self._stamp = stamp
+        bx, by, bz = self._bias
+        # ---- step the rate, integrate it: q ← q ⊗ exp(½ (ω − b) Δt) (eq 1.10)
+        wx, wy, wz = self._rate.step(dt, gx, gy, gz, bx, by, bz)
+        self._q = q = self._integrate(self._q, wx, wy, wz, dt)
+        # ---- predict the output by the gyro latency: q ⊗ exp(½ (ω_k − b) τ_lat)
+        self._out = self._output.predict(q, gx - bx, gy - by, gz - bz)
+        # ---- the EKF transition over the interval, M = Σ R(q) Δt
+        self._transition = transition = add_step(self._transition, q, dt)
+        self._since_init += dt
+        if not (self._ekf and accel_ok):
+            self._coast(transition)
+            return
+        # ---- low-pass gravity in the world frame; the interval's motion statistics
+        qw, qx, qy, qz = q
+        awx, awy, awz = rotate(qw, qx, qy, qz, ax, ay, az)
+        self._motion = add_motion(self._motion, gx, gy, gz, w2, ax, ay, az, a2)
+        self._gravity.step(awx, awy, awz, a2, dt, self._since_init < self._init_time)
+        # ---- once per correction interval: correct (EKF), fuse the heading
+        if transition.span >= self._correction_interval:
+            self._close_interval(stamp, gx, gy, gz, ax, ay, az)
+
+    def _coast(self, transition: TransitionSums) -> None:
+        """A gyro-only sample (EKF off, or this accelerometer unusable): once the interval is
+        over and nothing can correct it, propagate the covariance only; else the next usable
+        sample closes the interval."""
+        if transition.span >= self._correction_interval and (not self._ekf
+                                                              or self._motion.count == 0):
+            self._filter.propagate(transition)
+            self._transition = NO_TRANSITION
+
+    def _close_interval(self, stamp: float, gx: float, gy: float, gz: float, ax: float,
+                        ay: float, az: float) -> None:
+        """End of a correction interval: gross-error check, the gravity correction, the
+        heading fusion, and a re-alignment from this sample if the tilt diverged."""
+        initialising = self._since_init < self._init_time
+        diverged = self._monitor.diverged(self._motion, self._q, self._transition.span,
+                                          initialising)
+        q_before = self._q
+        self._correct_gravity()
+        heading = self._heading
+        if heading.active:  # 9D: once a magnetometer sample was matched
+            psi = heading.correct(q_before, self._q, self._filter)
+            if psi is not None:
+                self._turn_heading(psi)
+            heading.reference = self._q
+        if diverged:  # the bias that let it diverge is not trusted either
+            self._initialise(stamp, gx, gy, gz, ax, ay, az, keep_bias=False, keep_heading=True)
+            self.realignments += 1
+
+    def _correct_gravity(self) -> None:
+        """Kalman predict + gravity (+ rest) update over the finished interval; apply it:
+        ``q ← exp(½δθ) ⊗ q``, each low-pass stage rotated by the error of its content."""
+        gravity = self._gravity
+        correction = self._filter.correct(self._transition, self._motion, gravity.measurement(),
+                                          self._bias, hold=gravity.hold,
+                                          trusted=self._monitor.quasi_static)
+        self.at_rest = self._filter.at_rest
+        self.gating_active = self._filter.gating_active
+        self._clear_interval()
+        if correction is None:
+            return
+        self._q = q = normalised(*multiply(*half_exp(*correction.attitude), *self._q))
+        self._out = self._output.again(q)
+        gravity.rotate(half_exp(*correction.stage1), half_exp(*correction.stage2))
+        self._bias = correction.gyro_bias
+
+    def _turn_heading(self, psi: float) -> None:
+        """Turn the estimate by ``psi`` (rad) about world z: ``q ← R_z(ψ) ⊗ q``, every
+        world-frame state with it, and the covariance by the reset Jacobian."""
+        ch, sh = math.cos(0.5 * psi), math.sin(0.5 * psi)
+        self._q = q = normalised(*turn_about_vertical(ch, sh, *self._q))
+        self._out = self._output.again(q)
+        c, s = math.cos(psi), math.sin(psi)
+        self._gravity.turn(c, s, (ch, 0.0, 0.0, sh))
+        self._filter.rotate_heading(c, s)
+
+    # ----------------------------------------------------------------------------- judging
+    def _count(self, outcome: Outcome) -> Outcome:
+        self.counts[outcome.value] += 1
+        return outcome
+
+    def _judge_sample(self, stamp: float, gx: float, gy: float, gz: float, ax: float,
+                      ay: float, az: float, w2: float) -> Outcome:
+        """A sample that may be unusable (non-finite, stamp ≤ 0, rate over ``max_rate``): the
+        reason to reject it, else :attr:`Outcome.GYRO_SATURATED` or :attr:`Outcome.USED`."""
+        if not all(math.isfinite(v) for v in (stamp, gx, gy, gz, ax, ay, az)):
+            return Outcome.NON_FINITE
+        if stamp <= 0.0:
+            return Outcome.ZERO_STAMP if stamp == 0.0 else Outcome.INVALID_STAMP
+        if w2 > self._max_w2:
+            return Outcome.RATE_RANGE if w2 > self._implausible_w2 else _SATURATED
+        return _USED
+
+    def _start(self, stamp: float, gx: float, gy: float, gz: float, ax: float, ay: float,
+               az: float, a2: float, accel_ok: bool) -> Outcome:
+        """The first usable sample initialises the state (roll/pitch from the accelerometer)."""
+        if not accel_ok:
+            return Outcome.ACCEL_ZERO if a2 < self._min_a2 else Outcome.ACCEL_RANGE
+        self._initialise(stamp, gx, gy, gz, ax, ay, az, keep_bias=False)
+        return _INITIALISED
+
+    def _sequence(self, stamp: float, gx: float, gy: float, gz: float, ax: float, ay: float,
+                  az: float, accel_ok: bool) -> Outcome | None:
+        """A sample after a held one, or out of sequence itself: resolve the held one (an
+        outlier, or a jump the stream really made), then judge this stamp. Returns the
+        outcome of this sample, or None when it steps normally."""
         gate = self._gate
         held = self._held
         if held is not None:
             self._held = None
-            verdict = gate.resolve(stamp - self._stamp, stamp - held[0])
-            if verdict is CONFIRMED:
+            if gate.resolve(stamp - self._stamp, stamp - held[0]) is CONFIRMED:
                 jumped = self._apply_jump(held, stamp, gx, gy, gz, ax, ay, az, accel_ok)
                 if jumped is not None:
-                    counts[jumped.value] += 1
                     return jumped
             else:
                 self.stamp_outliers += 1
         dt = stamp - self._stamp
-        if not 0.0 < dt <= gate.window:  # out of sequence (the common case skips the call)
-            verdict = gate.judge(dt)
-            if verdict is HOLD:
-                self._held = (stamp, gx, gy, gz, ax, ay, az, accel_ok)
-                counts["held"] += 1
-                return Outcome.HELD
-            counts["stale_stamp"] += 1
-            return Outcome.STALE_STAMP
-        gate.stepped(dt)
-        self._step(stamp, dt, gx, gy, gz, ax, ay, az, a2, w2, accel_ok)
-        if outcome is _USED and accel_ok:
-            counts["used"] += 1
-            return _USED
-        if not accel_ok:
-            outcome = Outcome.GYRO_ONLY
-        counts[outcome.value] += 1
-        return outcome
+        if 0.0 < dt <= gate.window:
+            return None
+        if gate.judge(dt) is HOLD:
+            self._held = (stamp, gx, gy, gz, ax, ay, az, accel_ok)
+            return Outcome.HELD
+        return Outcome.STALE_STAMP
 
-    def _apply_jump(self, held: tuple, stamp: float, gx: float, gy: float, gz: float,
+    def _apply_jump(self, held: Held, stamp: float, gx: float, gy: float, gz: float,
                     ax: float, ay: float, az: float, accel_ok: bool) -> Outcome | None:
         """The sample after a held one continues from it: the stream really jumped.
 
@@ -279,30 +413,104 @@ class AttitudeEstimator(StatePropagation, HeadingFusion):
         one's if this one's is unusable), returning the outcome of this sample; when neither
         accelerometer is usable (zero, over range) nothing can re-align the tilt, so this
         sample is held in turn (:attr:`Outcome.HELD`, the state untouched) and a following one
-        decides. A shorter
-        forward jump (a short loss, the rate dropped) steps across the held sample and returns
-        None: this sample then steps normally from it.
+        decides. A shorter forward jump (a short loss, the rate dropped) steps across the held
+        sample and returns None: this sample then steps normally from it.
         """
         h_stamp, hgx, hgy, hgz, hax, hay, haz, h_ok = held
         gate = self._gate
         jump = h_stamp - self._stamp
-        if jump < 0.0 or jump > gate.gap():
-            if not accel_ok and not h_ok:  # re-aligning needs one usable accelerometer
-                self._held = (stamp, gx, gy, gz, ax, ay, az, accel_ok)
-                return Outcome.HELD
-            if jump < 0.0:
-                self.reset()
+        if 0.0 <= jump <= gate.gap():
+            self._step(h_stamp, jump, hgx, hgy, hgz, hax, hay, haz,
+                       hax * hax + hay * hay + haz * haz, hgx * hgx + hgy * hgy + hgz * hgz, h_ok)
             gate.reseed(stamp - h_stamp)
-            if accel_ok or not h_ok:
-                self._initialise(stamp, gx, gy, gz, ax, ay, az, keep_bias=jump > 0.0,
-                                 keep_heading=True)
-                return _RESET if jump < 0.0 else _GAP
-            self._initialise(h_stamp, hgx, hgy, hgz, hax, hay, haz, keep_bias=jump > 0.0,
-                             keep_heading=True)
-            self._step(stamp, stamp - h_stamp, gx, gy, gz, ax, ay, az,
-                       ax * ax + ay * ay + az * az, gx * gx + gy * gy + gz * gz, False)
-            return _RESET if jump < 0.0 else _GAP
-        self._step(h_stamp, jump, hgx, hgy, hgz, hax, hay, haz, hax * hax + hay * hay + haz * haz,
-                   hgx * hgx + hgy * hgy + hgz * hgz, h_ok)
+            return None
+        if not accel_ok and not h_ok:  # re-aligning needs one usable accelerometer
+            self._held = (stamp, gx, gy, gz, ax, ay, az, accel_ok)
+            return Outcome.HELD
+        if jump < 0.0:
+            self.reset()
         gate.reseed(stamp - h_stamp)
-        return None
+        outcome = _RESET if jump < 0.0 else _GAP
+        if accel_ok or not h_ok:
+            self._initialise(stamp, gx, gy, gz, ax, ay, az, keep_bias=jump > 0.0,
+                             keep_heading=True)
+            return outcome
+        self._initialise(h_stamp, hgx, hgy, hgz, hax, hay, haz, keep_bias=jump > 0.0,
+                         keep_heading=True)
+        self._step(stamp, stamp - h_stamp, gx, gy, gz, ax, ay, az,
+                   ax * ax + ay * ay + az * az, gx * gx + gy * gy + gz * gz, False)
+        return outcome
+
+    def _initialise(self, stamp: float, gx: float, gy: float, gz: float, ax: float, ay: float,
+                    az: float, keep_bias: bool, keep_heading: bool = False) -> None:
+        """Align roll/pitch from one accelerometer sample; start the filters.
+
+        Yaw is 0 on a first start or reset; after a forward gap or a gross-error re-alignment
+        (``keep_heading``) the previous heading is kept, ``q = q_z(ψ_prev) ⊗ q_tilt``, so the
+        heading never jumps (it is unobservable in 6D and only the gyro carries it).
+        """
+        tilt = tilt_quaternion(ax, ay, az)
+        if keep_heading and self.initialised:
+            half_yaw = 0.5 * yaw(*self._q)
+            tilt = turn_about_vertical(math.cos(half_yaw), math.sin(half_yaw), *tilt)
+        self.initialised = True
+        self._stamp = stamp
+        self._rate.restart(gx, gy, gz)
+        self._q = self._out = tilt
+        self._output.restart()
+        if not keep_bias:
+            self._bias = (0.0, 0.0, 0.0)
+        self._filter.initialise(keep_bias)
+        self._restart_filters(math.sqrt(ax * ax + ay * ay + az * az))
+        self.at_rest = False
+        self.gating_active = False
+        self._heading.restart(self._q)
+
+    # ----------------------------------------------------------------------------- 9D
+    def update_magnetometer(self, stamp: float, mx: float, my: float, mz: float) -> MagOutcome:
+        """Feed one magnetometer sample: stamp (s), field (T, sensor frame, uncalibrated).
+
+        Checked at once (a rejection is returned and counted); a sample that passes is
+        ``mag_queued`` and judged at the IMU sample that passes ``stamp + mag_hold``
+        (:mod:`.heading`): matched by stamp, taken to the world frame at its own time and
+        judged by the disturbance detector; a trusted one becomes part of the heading
+        measurement at the next correction. Never waits and never touches the IMU path:
+        without calls to this method the estimator is the 6D one, bit for bit.
+        """
+        return self._heading.receive(stamp, mx, my, mz, self._now())
+
+    def _now(self) -> StateNow:
+        """The state a magnetometer sample is matched against (:class:`.heading.StateNow`)."""
+        rate = self._rate.last
+        if not self._rate.mean_of_ends:  # interval means: the interval's mean so far
+            m = self._motion
+            if m.count:
+                inv = 1.0 / m.count
+                rate = (m.gyro_x * inv, m.gyro_y * inv, m.gyro_z * inv)
+        return StateNow(self.initialised, self._stamp, self._q, self._bias, rate,
+                        self._gate.interval)
+
+    def magnetometer_status(self) -> MagnetometerStatus:
+        """What the magnetometer is doing now, for diagnostics (:class:`.MagnetometerStatus`;
+        :meth:`.heading.HeadingFusion.status`)."""
+        return self._heading.status(self._stamp, self.initialised)
+
+    @property
+    def mag_counts(self) -> dict[str, int]:
+        """:class:`~.outcome.MagOutcome` counters of the decided magnetometer samples."""
+        return self._heading.counts
+
+    @property
+    def mag_fusions(self) -> int:
+        """Heading updates of the EKF so far."""
+        return self._heading.fusions
+
+    @property
+    def mag_log(self) -> list[tuple[int, MagOutcome]] | None:
+        """When a list: ``(sequence number, outcome)`` of every magnetometer sample as it is
+        decided (:func:`~.batch.estimate_batch` sets it for ``mag_outcomes``)."""
+        return self._heading.log
+
+    @mag_log.setter
+    def mag_log(self, log: list[tuple[int, MagOutcome]] | None) -> None:
+        self._heading.log = log

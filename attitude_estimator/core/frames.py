@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from attitude_estimator.core.scalar import multiply
+
 _SQRT_HALF = math.sqrt(0.5)
 
 
@@ -56,8 +58,7 @@ class WorldFrame:
         if self.is_enu:
             return (w, x, y, z)
         rw, rx, ry, rz = self.from_enu
-        return (rw * w - rx * x - ry * y - rz * z, rw * x + rx * w + ry * z - rz * y,
-                rw * y - rx * z + ry * w + rz * x, rw * z + rx * y - ry * x + rz * w)
+        return multiply(rw, rx, ry, rz, w, x, y, z)
 
     def orientations(self, q_enu: NDArray[np.float64]) -> NDArray[np.float64]:
         """``r ⊗ q`` row-wise for (N, 4) sensor → ENU quaternions (NaN rows stay NaN)."""

@@ -1,17 +1,19 @@
 """9D heading: magnetometer samples matched to the state, one heading update per interval.
 
-:class:`HeadingFusion` is a mixin of :class:`~.estimator.AttitudeEstimator`, like
-:class:`~.propagation.StatePropagation`: it works on the same instance. Conventions as in
-:mod:`.estimator` (``q`` sensor → ENU, world-frame error ``δθ``); the field-only parts
-(disturbance detector, latency regression, status) are in :mod:`.magnetometer`.
+:class:`HeadingFusion` is a part of :class:`~.estimator.AttitudeEstimator` that owns the
+magnetometer's state (queue, learnt field, latency, the interval's field sum); the estimator
+hands it the state it needs (:class:`StateNow`) and applies the heading corrections it returns.
+Conventions as in :mod:`.estimator` (``q`` sensor → ENU, world-frame error ``δθ``); the
+field-only parts (disturbance detector, latency regression, status) are in
+:mod:`.magnetometer`.
 
-Per magnetometer sample (:meth:`HeadingFusion.update_magnetometer`, scalar maths)
-------------------------------------------------------------------------------
+Per magnetometer sample (:meth:`HeadingFusion.receive`, scalar maths)
+--------------------------------------------------------------------
 1. Checks of the sample alone, each with a :class:`~.outcome.MagOutcome` reason; hard-iron
    offset subtracted. A sample that passes waits in a queue (``mag_queued``, kept in stamp
    order) until the first IMU sample stamped later than ``t_mag + mag_hold`` comes to
    :meth:`update`, and is judged there, before that IMU sample's step
-   (:meth:`HeadingFusion._release_magnetometer`). Its
+   (:meth:`HeadingFusion.release`). Its
    place among the IMU samples therefore follows from the stamps alone, not from when it was
    handed over: a node that receives it up to ``mag_hold`` late (two subscriptions, another
    driver) or early computes exactly what the offline batch computes. A sample stamped ahead
@@ -28,16 +30,16 @@ Per magnetometer sample (:meth:`HeadingFusion.update_magnetometer`, scalar maths
 5. Disturbance detector on ``|m_w|`` and the dip; a trusted sample is added to the interval's
    sum ``m̄`` and the time ``T`` it covers.
 
-Per correction interval (:meth:`HeadingFusion._correct_heading`, after the gravity update)
-----------------------------------------------------------------------------------------
+Per correction interval (:meth:`HeadingFusion.correct`, after the gravity update)
+-------------------------------------------------------------------------------
 ``m̄`` was rotated with ``q`` before the gravity correction ``c``; it is turned by ``c``. The
 measurement is the azimuth error ``z = wrap(atan2(m̄_x, m̄_y) − α₀)`` (``α₀ = declination``).
 A true field ``m̄ + δθ × m̄`` must have azimuth ``α₀``; to first order
 ``z = hᵀx + v``, ``h = (h_x, h_y, 1, 0, 0, 0)``, ``(h_x, h_y) = −m̄_z (m̄_x, m̄_y) / |m̄_h|²``
 (a tilt error perpendicular to the field shifts the azimuth by ``tan(dip)``), noise
 ``r = mag_heading_noise² / T``. :meth:`.ekf.GravityEkf.update_heading` fuses it with the gain
-restricted to δθ_z, and the correction ``ψ`` is applied as a rotation about world z: ``q ←
-R_z(ψ) ⊗ q``, the gravity low-pass stages and shock responses turned with it, and the
+restricted to δθ_z, and the estimator applies the correction ``ψ`` as a rotation about world
+z: ``q ← R_z(ψ) ⊗ q``, the gravity low-pass stages and shock responses turned with it, and the
 covariance's reset Jacobian ``P ← G P Gᵀ``, ``G = diag(R_z(ψ), I)``
 (:meth:`.ekf.GravityEkf.rotate_heading`).
 
@@ -60,8 +62,9 @@ from __future__ import annotations
 import math
 from bisect import insort
 from collections import deque
+from typing import NamedTuple
 
-from attitude_estimator.core.interval import LowPass
+from attitude_estimator.core.ekf import GravityEkf
 from attitude_estimator.core.magnetometer import (
     DisturbanceDetector,
     LatencyEstimator,
@@ -72,7 +75,7 @@ from attitude_estimator.core.magnetometer import (
 )
 from attitude_estimator.core.outcome import MAG_CORE_OUTCOMES, MagOutcome
 from attitude_estimator.core.parameters import EstimatorParameters
-from attitude_estimator.core.scalar import multiply, rotate
+from attitude_estimator.core.scalar import Quaternion, Vector, multiply, rotate
 
 MAX_SAMPLE_SPAN = 0.25
 """s: the longest time one magnetometer sample stands for in ``T`` (a gap counts no more)."""
@@ -84,173 +87,185 @@ MIN_HORIZONTAL = 1e-4
 _NO_FIELD = (0.0, 0.0, 0.0, 0.0)
 _USED, _LEARNING, _DISTURBED = MagOutcome.USED, MagOutcome.LEARNING, MagOutcome.DISTURBED
 
+Queued = tuple[float, float, float, float, int]
+"""A sample waiting for the IMU stream: stamp (s), calibrated field (T), sequence number."""
+
+
+class StateNow(NamedTuple):
+    """The estimator's state that a magnetometer sample is matched against.
+
+    ``initialised``; ``stamp`` (s) of the state; ``q`` sensor → ENU; ``bias`` (rad/s);
+    ``rate`` the raw body rate at the state's stamp (rad/s; for interval means, the mean of the
+    correction interval so far); ``interval`` the observed IMU sample interval (s) or None.
+    """
+
+    initialised: bool
+    stamp: float
+    q: Quaternion
+    bias: Vector
+    rate: Vector
+    interval: float | None
+
 
 class HeadingFusion:
-    """Magnetometer heading of the estimator (attributes of ``AttitudeEstimator`` used)."""
+    """The magnetometer heading of the estimator (module docstring).
 
-    # ------------------------------------------------------------------ set-up (hooks)
-    def _start_heading(self) -> None:
-        """Counters and the field-only parts (from ``__init__``, before ``reset``)."""
-        self.mag_counts: dict[str, int] = {o.value: 0 for o in MAG_CORE_OUTCOMES}
-        self.mag_fusions = 0  # heading updates of the EKF
-        self._mag_queue: deque[tuple[float, float, float, float, int]] = deque()
-        self._mag_calls = 0  # update_magnetometer calls: the sequence number of a sample
-        self.mag_log: list[tuple[int, MagOutcome]] | None = None
+    ``oldest`` is the stamp of the first queued sample (``inf`` with none) and ``hold`` is
+    ``mag_hold``: an IMU sample stamped after ``oldest + hold`` releases it (:meth:`release`).
+    ``active`` once a sample was matched since the reset: the corrections look at the
+    heading. ``reference`` is ``q`` after the last heading step (the turn since then grows the
+    heading variance).
+    """
+
+    def __init__(self, params: EstimatorParameters) -> None:
+        self.counts: dict[str, int] = {o.value: 0 for o in MAG_CORE_OUTCOMES}
+        self.fusions = 0  # heading updates of the EKF
+        self._queue: deque[Queued] = deque()
+        self.oldest = math.inf
+        self._calls = 0  # samples received: the sequence number of the next one
+        self.log: list[tuple[int, MagOutcome]] | None = None
         """When a list: ``(sequence number, outcome)`` of every sample as it is decided
         (:func:`~.batch.estimate_batch` uses it for ``mag_outcomes``)."""
-        self._mag_detector = DisturbanceDetector(self.params)
-        self._mag_latency = LatencyEstimator(self.params)
-        self._configure_heading(self.params)
+        self._detector = DisturbanceDetector(params)
+        self._latency = LatencyEstimator(params)
+        self.configure(params)
 
-    def _configure_heading(self, p: EstimatorParameters) -> None:
+    def configure(self, p: EstimatorParameters) -> None:
         """Derived constants (on construction and ``set_parameters``)."""
-        self._mag_on = p.use_mag and p.use_ekf
-        self._mag_bias = (p.mag_bias_x, p.mag_bias_y, p.mag_bias_z)
-        self._mag_min2 = p.mag_min_field * p.mag_min_field
-        self._mag_max2 = p.mag_max_field * p.mag_max_field
-        self._mag_window = p.mag_max_offset
-        self._mag_hold = p.mag_hold
-        self._mag_azimuth = expected_azimuth(p)
-        self._mag_r = p.mag_heading_noise ** 2
-        self._mag_gate = p.mag_innovation_gate
+        self.on = p.use_mag and p.use_ekf
+        self._bias = (p.mag_bias_x, p.mag_bias_y, p.mag_bias_z)
+        self._min2 = p.mag_min_field * p.mag_min_field
+        self._max2 = p.mag_max_field * p.mag_max_field
+        self._window = p.mag_max_offset
+        self.hold = p.mag_hold
+        self._azimuth = expected_azimuth(p)
+        self._r = p.mag_heading_noise ** 2
+        self._gate = p.mag_innovation_gate
         self._rotation_noise2 = p.heading_rotation_noise ** 2
-        self._mag_timeout = p.mag_timeout
-        self._mag_detector.configure(p)
-        self._mag_latency.configure(p)
+        self._timeout = p.mag_timeout
+        self._mean_of_ends = p.gyro_sampling == "instantaneous"
+        self._detector.configure(p)
+        self._latency.configure(p)
 
-    def _reset_heading(self) -> None:
-        """Nothing learnt, no sample seen (from ``reset``; counters are kept)."""
-        self._mag_detector.reset()
-        self._mag_latency.reset()
-        self._mag_active = False  # a sample was matched since the reset: corrections look
-        self._mag_innovation = math.nan
-        self._mag_seen: float | None = None  # state stamp at the last sample received
-        self._mag_matched: float | None = None  # state stamp at the last sample matched
-        self._mag_last: MagOutcome | None = None
-        self._mag_queue.clear()  # stamps of before a reset never match again
-        self._restart_heading()
+    def reset(self, q: Quaternion) -> None:
+        """Nothing learnt, no sample seen (an estimator reset; counters are kept)."""
+        self._detector.reset()
+        self._latency.reset()
+        self.active = False
+        self._innovation = math.nan
+        self._seen: float | None = None  # state stamp at the last sample received
+        self._matched: float | None = None  # state stamp at the last sample matched
+        self._last: MagOutcome | None = None
+        self._queue.clear()  # stamps of before a reset never match again
+        self.oldest = math.inf
+        self.restart(q)
 
-    def _restart_heading(self) -> None:
-        """A new interval sum and an unknown heading (on (re)initialisation: ``P_zz = π²``)."""
-        self._mag_sum = _NO_FIELD
-        self._heading_known = False
-        self._heading_reference = self._q  # q after the last heading step (rotation noise)
+    def restart(self, q: Quaternion) -> None:
+        """A new interval sum and an unknown heading (on (re)initialisation at ``q``:
+        ``P_zz = π²``)."""
+        self._sum = _NO_FIELD
+        self._known = False
+        self.reference = q
 
     # ------------------------------------------------------------------ per sample
-    def update_magnetometer(self, stamp: float, mx: float, my: float, mz: float) -> MagOutcome:
-        """Feed one magnetometer sample: stamp (s), field (T, sensor frame, uncalibrated).
+    def receive(self, stamp: float, mx: float, my: float, mz: float,
+                now: StateNow) -> MagOutcome:
+        """One magnetometer sample: stamp (s), field (T, sensor frame, uncalibrated).
 
-        Checked at once (a rejection is returned and counted); a sample that passes is
-        ``mag_queued`` and judged at the IMU sample that passes ``stamp + mag_hold`` (module
-        docstring): matched by stamp, taken to the world frame at its own time and judged by
-        the disturbance detector; a trusted one becomes part of the heading measurement at the
-        next correction. Never waits and never touches the IMU path: without calls to this
-        method the estimator is the 6D one, bit for bit.
+        Checked at once (a rejection is returned and counted); a sample that passes is queued
+        (``mag_queued``) until the IMU stream passes ``stamp + mag_hold`` (:meth:`release`).
         """
-        self._mag_seen = self._stamp
-        sequence = self._mag_calls
-        self._mag_calls = sequence + 1
-        if not self._mag_on:
-            return self._mag_decided(MagOutcome.DISABLED, sequence)
-        check = stamp + mx + my + mz
-        if check - check != 0.0 and not all(math.isfinite(v) for v in (stamp, mx, my, mz)):
-            return self._mag_decided(MagOutcome.NON_FINITE, sequence)
-        if stamp <= 0.0:
-            return self._mag_decided(MagOutcome.ZERO_STAMP if stamp == 0.0
-                                     else MagOutcome.INVALID_STAMP, sequence)
-        if mx == 0.0 and my == 0.0 and mz == 0.0:
-            return self._mag_decided(MagOutcome.ZERO, sequence)
-        bx, by, bz = self._mag_bias
-        mx -= bx
-        my -= by
-        mz -= bz
-        n2 = mx * mx + my * my + mz * mz
-        if not self._mag_min2 <= n2 <= self._mag_max2:
-            return self._mag_decided(MagOutcome.RANGE, sequence)
-        queue = self._mag_queue  # in stamp order: each waits for its own stamp only
-        entry = (stamp, mx, my, mz, sequence)
+        self._seen = now.stamp
+        sequence = self._calls
+        self._calls = sequence + 1
+        rejected = self._check(stamp, mx, my, mz)
+        if rejected is not None:
+            return self._decided(rejected, sequence)
+        bx, by, bz = self._bias
+        queue = self._queue  # in stamp order: each waits for its own stamp only
+        entry = (stamp, mx - bx, my - by, mz - bz, sequence)
         if not queue or stamp >= queue[-1][0]:
             queue.append(entry)  # the usual case: in order
         else:
             insort(queue, entry)
         if len(queue) > MAX_QUEUED:  # the one farthest ahead is judged now (mag_ahead)
-            self._judge_magnetometer(*queue.pop())
+            self._judge(*queue.pop(), now)
+        self.oldest = queue[0][0]
         return MagOutcome.QUEUED
 
-    def _release_magnetometer(self, stamp: float) -> None:
-        """Judge the queued samples stamped before ``stamp − mag_hold`` (``stamp`` the IMU
-        sample about to be used; from :meth:`update`, before its step)."""
-        queue = self._mag_queue
-        due = stamp - self._mag_hold
-        while queue and queue[0][0] < due:
-            self._judge_magnetometer(*queue.popleft())
+    def _check(self, stamp: float, mx: float, my: float, mz: float) -> MagOutcome | None:
+        """The reason to reject a sample on its own, or None."""
+        if not self.on:
+            return MagOutcome.DISABLED
+        check = stamp + mx + my + mz
+        if check - check != 0.0 and not all(math.isfinite(v) for v in (stamp, mx, my, mz)):
+            return MagOutcome.NON_FINITE
+        if stamp <= 0.0:
+            return MagOutcome.ZERO_STAMP if stamp == 0.0 else MagOutcome.INVALID_STAMP
+        if mx == 0.0 and my == 0.0 and mz == 0.0:
+            return MagOutcome.ZERO
+        bx, by, bz = self._bias
+        mx -= bx
+        my -= by
+        mz -= bz
+        if not self._min2 <= mx * mx + my * my + mz * mz <= self._max2:
+            return MagOutcome.RANGE
+        return None
 
-    def _judge_magnetometer(self, stamp: float, mx: float, my: float, mz: float,
-                            sequence: int) -> None:
-        """Match one calibrated sample that passed the checks to the state now."""
-        if not self.initialised:
-            self._mag_decided(MagOutcome.NO_ESTIMATE, sequence)
+    def release(self, stamp: float, now: StateNow) -> None:
+        """Judge the queued samples stamped before ``stamp − mag_hold`` against ``now``
+        (``stamp`` the IMU sample about to be used; called before its step)."""
+        queue = self._queue
+        due = stamp - self.hold
+        while queue and queue[0][0] < due:
+            self._judge(*queue.popleft(), now)
+        self.oldest = queue[0][0] if queue else math.inf
+
+    def _judge(self, stamp: float, mx: float, my: float, mz: float, sequence: int,
+               now: StateNow) -> None:
+        """Match one calibrated sample that passed the checks to the state ``now``."""
+        if not now.initialised:
+            self._decided(MagOutcome.NO_ESTIMATE, sequence)
             return
-        d = stamp - self._stamp
-        window = self._mag_window
-        interval = self._gate.interval
+        d = stamp - now.stamp
+        window = self._window
+        interval = now.interval
         if interval is not None and interval > window:
             window = interval
         if d > window:
-            self._mag_decided(MagOutcome.AHEAD, sequence)
+            self._decided(MagOutcome.AHEAD, sequence)
             return
         if d < -window:
-            self._mag_decided(MagOutcome.STALE, sequence)
+            self._decided(MagOutcome.STALE, sequence)
             return
-        outcome = self._match_field(stamp, d, mx, my, mz)
-        self._mag_decided(outcome, sequence)
+        self._decided(self._match(stamp, d, mx, my, mz, now), sequence)
 
-    def _mag_decided(self, outcome: MagOutcome, sequence: int) -> MagOutcome:
+    def _decided(self, outcome: MagOutcome, sequence: int) -> MagOutcome:
         """Count the decided ``outcome`` of sample ``sequence`` (and log it); returns it."""
-        self.mag_counts[outcome.value] += 1
-        self._mag_last = outcome
-        if self.mag_log is not None:
-            self.mag_log.append((sequence, outcome))
+        self.counts[outcome.value] += 1
+        self._last = outcome
+        if self.log is not None:
+            self.log.append((sequence, outcome))
         return outcome
 
-    def _interval_rate(self) -> tuple[float, float, float]:
-        """The mean raw rate (rad/s) of the correction interval so far
-        (``gyro_sampling="interval_mean"``: each sample is already a mean over its own step), or
-        right after a correction the last sample's."""
-        m = self._motion
-        if m.count:
-            inv = 1.0 / m.count
-            return (m.gyro_x * inv, m.gyro_y * inv, m.gyro_z * inv)
-        return self._previous_rate
-
-    def _match_field(self, stamp: float, d: float, mx: float, my: float,
-                     mz: float) -> MagOutcome:
-        """World-frame field of one calibrated, matched sample → detector → interval sum."""
-        if self._mean_of_ends:  # the body rate at the state's stamp: the last sample's
-            gx, gy, gz = self._previous_rate
-        else:  # interval means: the interval's mean so far
-            gx, gy, gz = self._interval_rate()
-        bx, by, bz = self._bias
+    def _match(self, stamp: float, d: float, mx: float, my: float, mz: float,
+               now: StateNow) -> MagOutcome:
+        """World-frame field of one calibrated sample ``d`` s after the state → latency
+        regression → detector → interval sum."""
+        gx, gy, gz = now.rate
+        bx, by, bz = now.bias
         wx = gx - bx
         wy = gy - by
         wz = gz - bz
         w2 = wx * wx + wy * wy + wz * wz
-        latency = self._mag_latency.latency
+        latency = self._latency.latency
         e = d - latency  # the sample's true time, relative to the state
         if e != 0.0 and w2 > 1e-24:  # Rot(ω e) m by Rodrigues (constant rate)
-            w = math.sqrt(w2)
-            c = math.cos(w * e)
-            s = math.sin(w * e) / w
-            k = (1.0 - c) / w2 * (wx * mx + wy * my + wz * mz)
-            cx = wy * mz - wz * my
-            cy = wz * mx - wx * mz
-            cz = wx * my - wy * mx
-            mx, my, mz = (c * mx + s * cx + k * wx, c * my + s * cy + k * wy,
-                          c * mz + s * cz + k * wz)
-        q = self._q
+            mx, my, mz = _turned(mx, my, mz, wx, wy, wz, w2, e)
+        q = now.q
         ex, ey, ez = rotate(*q, mx, my, mz)  # the field in the world frame
-        detector = self._mag_detector
-        estimator = self._mag_latency
+        detector = self._detector
+        estimator = self._latency
         if estimator.enabled and detector.trusted and stamp >= estimator.next_stamp:
             ox, oy, oz = rotate(*q, wx, wy, wz)  # ω in the world frame
             ux = oy * ez - oz * ey
@@ -262,67 +277,53 @@ class HeadingFusion:
         s = -ez / n if n > 0.0 else 0.0
         dip = math.asin(s if -1.0 <= s <= 1.0 else math.copysign(1.0, s))
         dt = detector.step(stamp, n, dip, w2)
-        self._mag_matched = self._stamp
-        self._mag_active = True
+        self._matched = now.stamp
+        self.active = True
         if not detector.trusted:
             return _DISTURBED if detector.learnt else _LEARNING
-        sx, sy, sz, span = self._mag_sum
-        self._mag_sum = (sx + ex, sy + ey, sz + ez,
-                         span + (dt if dt < MAX_SAMPLE_SPAN else MAX_SAMPLE_SPAN))
+        sx, sy, sz, span = self._sum
+        self._sum = (sx + ex, sy + ey, sz + ez,
+                     span + (dt if dt < MAX_SAMPLE_SPAN else MAX_SAMPLE_SPAN))
         return _USED
 
     # ------------------------------------------------------------------ per correction
-    def _correct_heading(self, q_before: tuple[float, float, float, float]) -> None:
-        """After the gravity correction of an interval (``q_before``: ``q`` before it): turn
-        the field sum by that correction, grow the heading variance by the turn, fuse."""
-        q = self._q
-        sx, sy, sz, span = self._mag_sum
-        self._mag_sum = _NO_FIELD
+    def correct(self, q_before: Quaternion, q: Quaternion, ekf: GravityEkf) -> float | None:
+        """After the gravity correction of an interval turned ``q_before`` into ``q``: turn the
+        field sum by that correction, grow the heading variance by the turn since
+        :attr:`reference`, fuse. Returns the heading correction ψ (rad about world z) for the
+        estimator to apply, or None. (The estimator then sets :attr:`reference`.)"""
+        sx, sy, sz, span = self._sum
+        self._sum = _NO_FIELD
         if span > 0.0 and q is not q_before:  # c = q ⊗ q_before*
             bw, bx, by, bz = q_before
             sx, sy, sz = rotate(*multiply(*q, bw, -bx, -by, -bz), sx, sy, sz)
-        if self._heading_known and self._rotation_noise2 > 0.0:
-            rw, rx, ry, rz = self._heading_reference
+        if self._known and self._rotation_noise2 > 0.0:
+            rw, rx, ry, rz = self.reference
             dw, _, _, dz = multiply(*q, rw, -rx, -ry, -rz)  # world-frame turn since then
             turn = 2.0 * math.atan2(abs(dz), abs(dw))  # its twist about the vertical (rad)
-            self._filter.add_heading_variance(self._rotation_noise2 * turn)
-        if span > 0.0 and self._mag_on:
-            self._fuse_heading(sx, sy, sz, span)
-        self._heading_reference = self._q
+            ekf.add_heading_variance(self._rotation_noise2 * turn)
+        if span > 0.0 and self.on:
+            return self._fuse(sx, sy, sz, span, ekf)
+        return None
 
-    def _fuse_heading(self, sx: float, sy: float, sz: float, span: float) -> None:
-        """One heading update from the world-frame field sum ``m̄`` covering ``span`` s."""
+    def _fuse(self, sx: float, sy: float, sz: float, span: float,
+              ekf: GravityEkf) -> float | None:
+        """One heading update from the world-frame field sum ``m̄`` covering ``span`` s; the
+        correction ψ (rad), or None when the field is too vertical."""
         h2 = sx * sx + sy * sy
         if h2 <= MIN_HORIZONTAL * (h2 + sz * sz):
-            return
-        z = wrap_angle(math.atan2(sx, sy) - self._mag_azimuth)
-        psi, _ = self._filter.update_heading(z, -sz * sx / h2, -sz * sy / h2,
-                                             self._mag_r / span, self._mag_gate)
-        self._mag_innovation = z
-        self.mag_fusions += 1
-        self._heading_known = True
-        self._rotate_heading(psi)
-
-    def _rotate_heading(self, psi: float) -> None:
-        """Turn the estimate by ``psi`` (rad) about world z: ``q ← R_z(ψ) ⊗ q``, every
-        world-frame state with it, and the covariance by the reset Jacobian."""
-        ch, sh = math.cos(0.5 * psi), math.sin(0.5 * psi)
-        qw, qx, qy, qz = self._q
-        rw, rx, ry, rz = ch * qw - sh * qz, ch * qx - sh * qy, ch * qy + sh * qx, ch * qz + sh * qw
-        inv = 1.0 / math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-        self._q = q = (rw * inv, rx * inv, ry * inv, rz * inv)
-        self._out = multiply(*q, *self._latency_rotation)
-        c, s = math.cos(psi), math.sin(psi)
-        lp = self._low_pass
-        self._low_pass = LowPass(c * lp.x1 - s * lp.y1, s * lp.x1 + c * lp.y1, lp.z1,
-                                 c * lp.x2 - s * lp.y2, s * lp.x2 + c * lp.y2, lp.z2)
-        about_z = (ch, 0.0, 0.0, sh)
-        self._shocks.rotate(about_z, about_z)
-        self._filter.rotate_heading(c, s)
+            return None
+        z = wrap_angle(math.atan2(sx, sy) - self._azimuth)
+        psi, _ = ekf.update_heading(z, -sz * sx / h2, -sz * sy / h2, self._r / span,
+                                    self._gate)
+        self._innovation = z
+        self.fusions += 1
+        self._known = True
+        return psi
 
     # ------------------------------------------------------------------ status
-    def magnetometer_status(self) -> MagnetometerStatus:
-        """What the magnetometer is doing now, for diagnostics (:class:`.MagnetometerStatus`).
+    def status(self, now: float, initialised: bool) -> MagnetometerStatus:
+        """What the magnetometer is doing at the state stamp ``now`` (s), for diagnostics.
 
         ``state`` (:class:`.MagState`): ``off`` (``use_mag`` false); ``missing`` (no sample
         for ``mag_timeout`` of IMU time: the estimate is 6D, the heading drifts with the
@@ -330,26 +331,45 @@ class HeadingFusion:
         matched sample); ``stale`` (samples arrive but none matched for ``mag_timeout``,
         their stamps are off) or ``invalid`` (they fail the checks).
         """
-        detector = self._mag_detector
-        now = self._stamp
-        timeout = self._mag_timeout
-        if not self._mag_on:
-            state = MagState.OFF
-        elif self._mag_seen is None or now - self._mag_seen > timeout:
-            state = MagState.MISSING
-        elif not self.initialised or self._mag_last is MagOutcome.NO_ESTIMATE:
-            state = MagState.LEARNING
-        elif self._mag_matched is not None and now - self._mag_matched <= timeout:
-            state = (MagState.USED if detector.trusted else
-                     MagState.DISTURBED if detector.learnt else MagState.LEARNING)
-        elif self._mag_last in (MagOutcome.STALE, MagOutcome.AHEAD):
-            state = MagState.STALE
-        else:
-            state = MagState.INVALID
+        detector = self._detector
         learnt = detector.learnt
         return MagnetometerStatus(
-            state, detector.norm, detector.dip,
+            self._state(now, initialised), detector.norm, detector.dip,
             detector.reference_norm if learnt else math.nan,
             detector.reference_dip if learnt else math.nan,
-            self._mag_latency.latency, self.mag_fusions, self._mag_innovation,
-            dict(self.mag_counts))
+            self._latency.latency, self.fusions, self._innovation, dict(self.counts))
+
+    def _state(self, now: float, initialised: bool) -> MagState:
+        detector = self._detector
+        timeout = self._timeout
+        if not self.on:
+            return MagState.OFF
+        if self._seen is None or now - self._seen > timeout:
+            return MagState.MISSING
+        if not initialised or self._last is MagOutcome.NO_ESTIMATE:
+            return MagState.LEARNING
+        if self._matched is not None and now - self._matched <= timeout:
+            return (MagState.USED if detector.trusted else
+                    MagState.DISTURBED if detector.learnt else MagState.LEARNING)
+        if self._last in (MagOutcome.STALE, MagOutcome.AHEAD):
+            return MagState.STALE
+        return MagState.INVALID
+
+    @property
+    def queued(self) -> int:
+        """Samples waiting for the IMU stream."""
+        return len(self._queue)
+
+
+def _turned(mx: float, my: float, mz: float, wx: float, wy: float, wz: float, w2: float,
+            e: float) -> Vector:
+    """``Rot(ω e) m``: the field ``m`` turned by the body rate ``ω`` (rad/s, ``w2 = |ω|²``)
+    over ``e`` s (Rodrigues; exact for a constant rate)."""
+    w = math.sqrt(w2)
+    c = math.cos(w * e)
+    s = math.sin(w * e) / w
+    k = (1.0 - c) / w2 * (wx * mx + wy * my + wz * mz)
+    cx = wy * mz - wz * my
+    cy = wz * mx - wx * mz
+    cz = wx * my - wy * mx
+    return (c * mx + s * cx + k * wx, c * my + s * cy + k * wy, c * mz + s * cz + k * wz)

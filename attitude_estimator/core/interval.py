@@ -1,14 +1,20 @@
-"""Named state of the estimator's hot path: per-interval sums and the gravity low-pass.
+"""What the estimator sums over one correction interval, as immutable named tuples.
 
-These are immutable named tuples: built once per sample from local floats (as cheap as a plain
-tuple), read by name everywhere else. "Interval" is one correction interval of the EKF
-(``1 / correction_rate``, 40 ms by default): the gyro is integrated at the IMU rate within it
-and the Kalman filter runs once at its end.
+"Interval" is one correction interval of the EKF (``1 / correction_rate``, 40 ms by default):
+the gyro is integrated at the IMU rate within it and the Kalman filter runs once at its end.
+The sums are built once per sample from local floats (:func:`add_step`, :func:`add_motion`:
+as cheap as a plain tuple) and read by name everywhere else.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
+
+from attitude_estimator.core.scalar import Quaternion
+
+_new = tuple.__new__
+"""``_new(NamedTupleType, (values...))`` builds a named tuple without the Python-level
+``__new__`` of :class:`typing.NamedTuple` (half the cost, on the per-sample path)."""
 
 
 class TransitionSums(NamedTuple):
@@ -35,6 +41,18 @@ NO_TRANSITION = TransitionSums(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 """The sums of an empty interval (``M = 0``)."""
 
 
+def add_step(sums: TransitionSums, q: Quaternion, dt: float) -> TransitionSums:
+    """``sums`` with one more step of ``dt`` s that ended at the orientation ``q``."""
+    span, sxx, syy, szz, sxy, sxz, syz, swx, swy, swz = sums
+    qw, qx, qy, qz = q
+    dx = qx * dt
+    dy = qy * dt
+    dz = qz * dt
+    return _new(TransitionSums, (
+        span + dt, sxx + qx * dx, syy + qy * dy, szz + qz * dz, sxy + qx * dy, sxz + qx * dz,
+        syz + qy * dz, swx + qw * dx, swy + qw * dy, swz + qw * dz))
+
+
 class MotionSums(NamedTuple):
     """Raw sensor statistics of the interval (rest detection, gating, gross-error check).
 
@@ -57,43 +75,10 @@ NO_MOTION = MotionSums(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 """The statistics of an empty interval."""
 
 
-class LowPass(NamedTuple):
-    """The two vector states of the second-order world-frame low-pass (m/s²).
-
-    Stage 1 ``(x1, y1, z1)`` is driven by the input and stage 2's feedback, stage 2
-    ``(x2, y2, z2)`` filters stage 1 and is the output (two cascaded first-order stages when
-    the feedback κ is 1). See :func:`low_pass_step`.
-    """
-
-    x1: float
-    y1: float
-    z1: float
-    x2: float
-    y2: float
-    z2: float
-
-
-ZERO_LOW_PASS = LowPass(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-def level_low_pass(magnitude: float) -> LowPass:
-    """Both stages at ``(0, 0, magnitude)``: the start of the gravity low-pass (level)."""
-    return LowPass(0.0, 0.0, magnitude, 0.0, 0.0, magnitude)
-
-
-def low_pass_step(state: LowPass | None, k: float, averaging: bool,
-                  x: float, y: float, z: float, feedback: float) -> LowPass:
-    """One step ``s₁ += k (u − s₂ − κ (s₁ − s₂))``, ``s₂ += k (s₁ − s₂)`` of the low-pass.
-
-    ``k = Δt / τ_stage`` (clipped to 1), ``κ = feedback = 2ζ − 1``: ``κ = 1`` is two cascaded
-    first-order stages (ζ = 1), ``κ = √2 − 1`` the Butterworth response (see
-    :func:`attitude_estimator.core.parameters.low_pass_constants`). While ``averaging``
-    (running mean after initialisation) stage 2 copies stage 1. ``None`` starts from zero.
-    """
-    a, b, c, d, e, f = state if state is not None else ZERO_LOW_PASS
-    a += k * (x - d - feedback * (a - d))
-    b += k * (y - e - feedback * (b - e))
-    c += k * (z - f - feedback * (c - f))
-    if averaging:
-        return LowPass(a, b, c, a, b, c)
-    return LowPass(a, b, c, d + k * (a - d), e + k * (b - e), f + k * (c - f))
+def add_motion(m: MotionSums, gx: float, gy: float, gz: float, w2: float,
+               ax: float, ay: float, az: float, a2: float) -> MotionSums:
+    """``m`` with one more sample: rate ``g`` (rad/s) and its ``|g|²``, specific force ``a``
+    (m/s²) and its ``|a|²``."""
+    return _new(MotionSums, (
+        m.count + 1, m.gyro_x + gx, m.gyro_y + gy, m.gyro_z + gz, m.gyro_square + w2,
+        m.accel_x + ax, m.accel_y + ay, m.accel_z + az, m.accel_square + a2))

@@ -160,28 +160,52 @@ class DisturbanceDetector:
         Returns the time (s) since the previous sample (0 for the first, or a stamp that is not
         newer); :attr:`trusted` then says whether this sample may be fused.
         """
+        dt = self._follow(stamp, norm, dip)
+        k_ref = dt / self._tau_reference if self._tau_reference > dt else 1.0
+        self._follow_candidate(dt, rate2, k_ref)
+        if self.reference_norm <= 0.0:  # first reference: the first field steady long enough
+            if self._candidate_time < self._min_clean:
+                self.trusted = False
+                return dt
+            self._accept_candidate()
+        self._judge(dt, k_ref)
+        if self.trusted:
+            self._rejection_time = 0.0
+        else:  # new-field acceptance
+            self._rejection_time += dt
+            if self._candidate_rotation_time >= self._new_time or (
+                    self._rejection_time >= self._max_rejection
+                    and self._candidate_time >= self._new_time):
+                self._accept_candidate()
+        return dt
+
+    def _follow(self, stamp: float, norm: float, dip: float) -> float:
+        """Low-pass the current norm and dip (``mag_current_tau``); the time (s) since the last
+        sample."""
         last = self.last_stamp
         if last is None:
-            dt = 0.0
             self.last_stamp = stamp
             self.norm = norm
             self.dip = dip
-        elif stamp <= last:  # repeated or older stamp: counts no time
-            dt = 0.0
-        else:
-            self.last_stamp = stamp
-            dt = stamp - last
-            k = dt / self._tau_current if self._tau_current > dt else 1.0
-            self.norm += k * (norm - self.norm)
-            self.dip += k * (dip - self.dip)
+            return 0.0
+        if stamp <= last:  # repeated or older stamp: counts no time
+            return 0.0
+        self.last_stamp = stamp
+        dt = stamp - last
+        k = dt / self._tau_current if self._tau_current > dt else 1.0
+        self.norm += k * (norm - self.norm)
+        self.dip += k * (dip - self.dip)
+        return dt
+
+    def _follow_candidate(self, dt: float, rate2: float, k_ref: float) -> None:
+        """Any steady field is a candidate: it follows the current field while that stays within
+        the thresholds of it (first a running mean, then the reference's τ), and counts its
+        steady time, and its steady time while turning faster than ``mag_new_min_rate``."""
         n = self.norm
         d = self.dip
-        th_n = self._norm_threshold
-        th_d = self._dip_threshold
-        k_ref = dt / self._tau_reference if self._tau_reference > dt else 1.0
-        # ---- candidate: any steady field (first a running mean, then the reference's τ)
         cn = self._candidate_norm
-        if cn > 0.0 and abs(n - cn) < th_n * cn and abs(d - self._candidate_dip) < th_d:
+        if cn > 0.0 and abs(n - cn) < self._norm_threshold * cn and abs(
+                d - self._candidate_dip) < self._dip_threshold:
             self._candidate_time += dt
             if rate2 >= self._new_rate2:
                 self._candidate_rotation_time += dt
@@ -194,15 +218,15 @@ class DisturbanceDetector:
             self._candidate_dip = d
             self._candidate_rotation_time = 0.0
             self._candidate_time = 0.0
-        # ---- first reference: the first field steady for mag_min_undisturbed_time
-        if self.reference_norm <= 0.0:
-            if self._candidate_time < self._min_clean:
-                self.trusted = False
-                return dt
-            self._accept_candidate()
-        # ---- disturbance against the reference
+
+    def _judge(self, dt: float, k_ref: float) -> None:
+        """Disturbed or trusted against the reference; a trusted field's reference follows it
+        (``mag_reference_tau``)."""
+        n = self.norm
+        d = self.dip
         rn = self.reference_norm
-        if abs(n - rn) < th_n * rn and abs(d - self.reference_dip) < th_d:
+        if abs(n - rn) < self._norm_threshold * rn and abs(d - self.reference_dip) < (
+                self._dip_threshold):
             self._clean_time += dt
             if self._clean_time >= self._min_clean:
                 self.trusted = True
@@ -211,16 +235,6 @@ class DisturbanceDetector:
         else:
             self._clean_time = 0.0
             self.trusted = False
-        # ---- new-field acceptance
-        if self.trusted:
-            self._rejection_time = 0.0
-        else:
-            self._rejection_time += dt
-            if self._candidate_rotation_time >= self._new_time or (
-                    self._rejection_time >= self._max_rejection
-                    and self._candidate_time >= self._new_time):
-                self._accept_candidate()
-        return dt
 
     def _accept_candidate(self) -> None:
         self.reference_norm = self._candidate_norm

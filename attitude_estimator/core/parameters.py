@@ -260,24 +260,7 @@ class EstimatorParameters:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            meta = f.metadata
-            if isinstance(f.default, bool):
-                if not isinstance(value, bool):
-                    raise ValueError(f"{f.name}: expected a bool, got {value!r}")
-                continue
-            if meta["choices"] is not None:
-                if value not in meta["choices"]:
-                    raise ValueError(f"{f.name}: {value!r} is not one of {meta['choices']}")
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{f.name}: expected a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"{f.name}: must be finite, got {value!r}")
-            lo, hi = meta["min"], meta["max"]
-            if (lo is not None and value < lo) or (hi is not None and value > hi):
-                raise ValueError(f"{f.name}: {value!r} {meta['unit']} outside "
-                                 f"[{lo}, {hi}]".replace("  ", " "))
+            _check_field(f, getattr(self, f.name))
         if self.min_accel >= self.max_accel:
             raise ValueError("min_accel must be below max_accel")
         if self.rest_rate_threshold > self.gyro_bias_max + self.max_rate:
@@ -302,8 +285,30 @@ class EstimatorParameters:
         return {f.name: {**f.metadata, "default": f.default} for f in dataclasses.fields(cls)}
 
 
+def _check_field(f: dataclasses.Field[Any], value: Any) -> None:
+    """Raise :class:`ValueError` naming ``f`` and the reason if ``value`` is not admissible:
+    the field's type, its ``choices``, finiteness and its inclusive ``[min, max]``."""
+    meta = f.metadata
+    if isinstance(f.default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{f.name}: expected a bool, got {value!r}")
+        return
+    if meta["choices"] is not None:
+        if value not in meta["choices"]:
+            raise ValueError(f"{f.name}: {value!r} is not one of {meta['choices']}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{f.name}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{f.name}: must be finite, got {value!r}")
+    lo, hi = meta["min"], meta["max"]
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ValueError(f"{f.name}: {value!r} {meta['unit']} outside "
+                         f"[{lo}, {hi}]".replace("  ", " "))
+
+
 def low_pass_constants(p: EstimatorParameters) -> tuple[float, float]:
-    """``(τ_s, κ)`` of the gravity low-pass (:func:`.interval.low_pass_step`), s and 1.
+    """``(τ_s, κ)`` of the gravity low-pass (:func:`.gravity.low_pass_step`), s and 1.
 
     The low-pass ``τ_s ṡ₁ = u − s₂ − κ (s₁ − s₂)``, ``τ_s ṡ₂ = s₁ − s₂`` has the transfer
     function ``s₂/u = 1 / (τ_s² s² + (1 + κ) τ_s s + 1)``: natural frequency ``ω_c = 1/τ_s``,
