@@ -113,13 +113,21 @@ def _header(buf: bytes, order: str) -> tuple[int, int, str, int]:
     return sec, nanosec, frame_id, data
 
 
-def decode_imu_sample(buf: bytes) -> ImuSample:
-    """Decode stamp, frame_id, angular velocity (+ covariance[0]) and acceleration of an Imu."""
+def _complete_header(buf: bytes, doubles: int, what: str) -> tuple[str, int, int, str, int]:
+    """Byte order, ``(sec, nanosec, frame_id)`` and the offset of the float64 block of a
+    message ``what`` (``"an Imu"``) whose header is followed by ``doubles`` float64; raises
+    :class:`CodecError` if ``buf`` is not that (also if it ends before the block does)."""
     order = _endianness(buf)
     sec, nanosec, frame_id, data = _header(buf, order)
-    if data + 8 * IMU_DOUBLES > len(buf):
-        raise CodecError(f"truncated: {len(buf)} bytes, an Imu with this frame_id has "
-                         f"{data + 8 * IMU_DOUBLES}")
+    size = data + 8 * doubles
+    if size > len(buf):
+        raise CodecError(f"truncated: {len(buf)} bytes, {what} with this frame_id has {size}")
+    return order, sec, nanosec, frame_id, data
+
+
+def decode_imu_sample(buf: bytes) -> ImuSample:
+    """Decode stamp, frame_id, angular velocity (+ covariance[0]) and acceleration of an Imu."""
+    order, sec, nanosec, frame_id, data = _complete_header(buf, IMU_DOUBLES, "an Imu")
     gx, gy, gz, gyro_cov0, ax, ay, az = _IMU_USED[order].unpack_from(
         buf, data + 8 * ANGULAR_VELOCITY
     )
@@ -158,9 +166,12 @@ def decode_imu_fast(buf: bytes) -> tuple:
         if buf[0] != 0 or buf[1] != 1:
             raise CodecError("not little-endian CDR")
         (length,) = _U32.unpack_from(buf, 12)
-        if length < 1 or 16 + length + 8 * IMU_DOUBLES > len(buf):
-            raise CodecError(f"bad frame_id length {length} for {len(buf)} bytes")
-        unpacker, size = _fast_struct(length)
+        entry = _fast_structs.get(length)  # a frame_id length seen before: valid
+        if entry is None:
+            if length < 1 or 16 + length + 8 * IMU_DOUBLES > len(buf):
+                raise CodecError(f"bad frame_id length {length} for {len(buf)} bytes")
+            entry = _fast_struct(length)
+        unpacker, size = entry
         if size > len(buf):
             raise CodecError(f"Imu buffer too short: {len(buf)} < {size} bytes")
         return (*unpacker.unpack_from(buf), 16 + length)
@@ -176,11 +187,8 @@ MAGNETIC_FIELD_DOUBLES = 12
 def decode_magnetic_field(buf: bytes) -> tuple[int, int, str, float, float, float]:
     """``(sec, nanosec, frame_id, x, y, z)`` of a serialised ``sensor_msgs/MagneticField``
     (field in T, either byte order)."""
-    order = _endianness(buf)
-    sec, nanosec, frame_id, data = _header(buf, order)
-    if data + 8 * MAGNETIC_FIELD_DOUBLES > len(buf):
-        raise CodecError(f"truncated: {len(buf)} bytes, a MagneticField with this frame_id "
-                         f"has {data + 8 * MAGNETIC_FIELD_DOUBLES}")
+    order, sec, nanosec, frame_id, data = _complete_header(buf, MAGNETIC_FIELD_DOUBLES,
+                                                           "a MagneticField")
     x, y, z = _VECTOR[order].unpack_from(buf, data)
     return sec, nanosec, frame_id, x, y, z
 
@@ -224,11 +232,7 @@ def encode_header(sec: int, nanosec: int, frame_id: str) -> bytes:
 
 def decode_imu(buf: bytes) -> Imu:
     """Decode every field of a serialised ``sensor_msgs/Imu``."""
-    order = _endianness(buf)
-    sec, nanosec, frame_id, data = _header(buf, order)
-    if data + 8 * IMU_DOUBLES > len(buf):
-        raise CodecError(f"truncated: {len(buf)} bytes, an Imu with this frame_id has "
-                         f"{data + 8 * IMU_DOUBLES}")
+    order, sec, nanosec, frame_id, data = _complete_header(buf, IMU_DOUBLES, "an Imu")
     v = _IMU_BLOCK[order].unpack_from(buf, data)
     return Imu(sec, nanosec, frame_id, v[ORIENTATION:ORIENTATION_COVARIANCE],
                v[ORIENTATION_COVARIANCE:ANGULAR_VELOCITY],
