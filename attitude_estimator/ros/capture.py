@@ -38,6 +38,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from attitude_estimator.data.estimates_csv import EstimatesWriter
@@ -83,15 +84,32 @@ def capture(output: str | Path, topics: list[str], count: int | None, timeout: f
         CaptureError: unknown topic, or no message within ``wait_timeout``.
     """
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import deserialize_message
     from rclpy.signals import SignalHandlerOptions
 
-    from attitude_estimator.ros.replay import message_class
-
     output = Path(output)
+    types = _topic_types(output, topics)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    stopping: list[bool] = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
+    session = _Session(output, topics, types, _Limits(count, timeout, wait_timeout))
+    try:
+        while not stopping:
+            session.subscribe_new()
+            session.executor.spin_once(timeout_sec=0.05)
+            if session.finished():
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session.close()
+        rclpy.try_shutdown()
+    return session.counts
+
+
+def _topic_types(output: Path, topics: list[str]) -> dict[str, str]:
+    """Topic → message type of each of ``topics``; :class:`CaptureError` for an unknown topic,
+    or an input topic (no orientation) to be captured into a CSV."""
     unknown = [t for t in topics if t.strip("/") not in TOPIC_TYPES]
     if unknown:
         raise CaptureError(f"cannot capture {', '.join(unknown)} (known: {', '.join(TOPIC_TYPES)})")
@@ -99,64 +117,90 @@ def capture(output: str | Path, topics: list[str], count: int | None, timeout: f
     if inputs and output.suffix == ".csv":
         raise CaptureError(f"{', '.join(inputs)} carry no orientation: capture them into a "
                            "bag (an OUTPUT not ending in .csv)")
-    types = {t: TOPIC_TYPES[t.strip("/")] for t in topics}
-    output.parent.mkdir(parents=True, exist_ok=True)
-    stopping: list[bool] = []
-    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
-    node = Node("attitude_capture")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    counts = {t: 0 for t in topics}
-    sink = _BagSink(output, types) if output.suffix != ".csv" else _CsvSink(output, topics)
-    last = [0.0]
+    return {t: TOPIC_TYPES[t.strip("/")] for t in topics}
 
-    def callback(topic: str, cls: type) -> Callable[[bytes], None]:
+
+@dataclass(frozen=True)
+class _Limits:
+    """When a capture ends: :func:`capture`'s ``count``, ``timeout`` and ``wait_timeout``."""
+
+    count: int | None
+    timeout: float  # s
+    wait_timeout: float  # s
+
+
+class _Session:
+    """One capture: its node and executor, a subscription per topic once the topic has a
+    publisher, the sink, the messages counted per topic."""
+
+    def __init__(self, output: Path, topics: list[str], types: dict[str, str],
+                 limits: _Limits) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.topics, self.types, self.limits = topics, types, limits
+        self.node = Node("attitude_capture")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.counts = {t: 0 for t in topics}
+        self.sink = _BagSink(output, types) if output.suffix != ".csv" else _CsvSink(output, topics)
+        self.subscribed: set[str] = set()
+        self.start = time.monotonic()  # s
+        self.last = 0.0  # s, time.monotonic() of the last message; 0: none yet
+        self.done_at = 0.0  # s, when the first topic reached the count
+
+    def subscribe_new(self) -> None:
+        """Subscribe to every topic not subscribed yet that has publishers now: reliable if all
+        of them are, else best effort (as ``ros2 topic echo`` adapts), depth QUEUE_DEPTH."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from attitude_estimator.ros.replay import message_class
+
+        for topic in self.topics:
+            if topic in self.subscribed:
+                continue
+            name = self.node.resolve_topic_name(topic)
+            infos = self.node.get_publishers_info_by_topic(name)
+            if not infos:
+                continue
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+            qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE
+                             if reliable else ReliabilityPolicy.BEST_EFFORT)
+            cls = message_class(self.types[topic])
+            self.node.create_subscription(cls, topic, self._writer(topic, cls), qos, raw=True)
+            self.subscribed.add(topic)
+            print(f"capture: subscribed to {name} ({'reliable' if reliable else 'best effort'})",
+                  flush=True)
+
+    def _writer(self, topic: str, cls: type) -> Callable[[bytes], None]:
+        """The callback of ``topic``'s raw subscription: count, then write to the sink."""
+        from rclpy.serialization import deserialize_message
+
         def on_message(raw: bytes) -> None:
-            last[0] = time.monotonic()
-            counts[topic] += 1
-            sink.write(topic, raw, cls, deserialize_message)
+            self.last = time.monotonic()
+            self.counts[topic] += 1
+            self.sink.write(topic, raw, cls, deserialize_message)
 
         return on_message
 
-    try:
-        subscribed: set[str] = set()
-        start = time.monotonic()
-        done_at = 0.0
-        while not stopping:
-            for topic in topics:
-                if topic in subscribed:
-                    continue
-                infos = node.get_publishers_info_by_topic(node.resolve_topic_name(topic))
-                if infos:
-                    reliable = all(
-                        i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos
-                    )
-                    qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE
-                                     if reliable else ReliabilityPolicy.BEST_EFFORT)
-                    cls = message_class(types[topic])
-                    node.create_subscription(cls, topic, callback(topic, cls), qos, raw=True)
-                    subscribed.add(topic)
-                    print(f"capture: subscribed to {node.resolve_topic_name(topic)} "
-                          f"({'reliable' if reliable else 'best effort'})", flush=True)
-            executor.spin_once(timeout_sec=0.05)
-            now = time.monotonic()
-            if count is not None and counts[topics[0]] >= count:
-                done_at = done_at or now  # let the other topics' last messages arrive
-                if all(counts[t] >= count for t in topics) or now - done_at > 1.0:
-                    break
-            if last[0] == 0.0 and now - start > wait_timeout:
-                raise CaptureError(f"no message on {', '.join(topics)} within {wait_timeout:g} s")
-            if last[0] and now - last[0] > timeout:
-                break
-    except KeyboardInterrupt:
-        pass
-    finally:
-        sink.close()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return counts
+    def finished(self) -> bool:
+        """Whether the capture is over (the module docstring); :class:`CaptureError` if no
+        message came within ``wait_timeout``."""
+        limits, counts, now = self.limits, self.counts, time.monotonic()
+        if limits.count is not None and counts[self.topics[0]] >= limits.count:
+            self.done_at = self.done_at or now  # let the other topics' last messages arrive
+            if all(counts[t] >= limits.count for t in self.topics) or now - self.done_at > 1.0:
+                return True
+        if self.last == 0.0 and now - self.start > limits.wait_timeout:
+            raise CaptureError(f"no message on {', '.join(self.topics)} within "
+                               f"{limits.wait_timeout:g} s")
+        return bool(self.last) and now - self.last > limits.timeout
+
+    def close(self) -> None:
+        """Close the sink, then the executor and the node."""
+        self.sink.close()
+        self.executor.shutdown()
+        self.node.destroy_node()
 
 
 class _CsvSink:

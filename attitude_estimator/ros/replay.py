@@ -126,44 +126,70 @@ def play(
     Raises:
         BagError: unreadable bag, unknown topic, uninstalled message type, no subscriber.
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
     if rate <= 0:
         raise ValueError(f"rate must be > 0, got {rate}")
     path = Path(path)
     chosen, imu = _topics(path, topics, imu_topic, mag_topic)
-    first, _ = bag_time_span(path)
-    lo = first + round((start or 0.0) * 1e9)
-    hi = lo + round(duration * 1e9) if duration is not None else None
-    qos = QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=QUEUE_DEPTH,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.VOLATILE,
-    )
-    publishers = {t: node.create_publisher(message_class(m), t, qos) for t, m in chosen.items()}
+    lo, hi = _window(path, start, duration)
+    publishers = _create_publishers(node, chosen)
     try:
-        gate = publishers.get(imu) or next(iter(publishers.values()))
-        deadline = time.monotonic() + wait_timeout
-        while gate.get_subscription_count() < 1 or not ready():
-            if time.monotonic() > deadline or stop():
-                raise BagError(f"no subscriber on {gate.topic_name} after {wait_timeout:g} s")
-            time.sleep(0.01)
+        _wait_for_subscriber(publishers.get(imu) or next(iter(publishers.values())),
+                             wait_timeout, stop, ready)
         time.sleep(delay)
         summary = PlaybackSummary(published={t: 0 for t in chosen})
         while loops is None or summary.loops < loops:
             if not _one_pass(path, publishers, lo, hi, rate, summary, stop, progress):
                 break
             summary.loops += 1
-        from rclpy.duration import Duration
-
-        for pub in publishers.values():  # returns at once for best-effort subscribers
-            pub.wait_for_all_acked(Duration(seconds=5))
-        time.sleep(LINGER)  # let DDS send the last samples to best-effort subscribers too
+        _drain(publishers)
         return summary
     finally:
         for pub in publishers.values():
             node.destroy_publisher(pub)
+
+
+def _window(path: Path, start: float | None, duration: float | None) -> tuple[int, int | None]:
+    """``(lo, hi)`` bag times (ns, ``hi`` None: to the end) of the window that starts
+    ``start`` s after the bag's first message and lasts ``duration`` s."""
+    first, _ = bag_time_span(path)
+    lo = first + round((start or 0.0) * 1e9)
+    return lo, lo + round(duration * 1e9) if duration is not None else None
+
+
+def _create_publishers(node: object, chosen: dict[str, str]) -> dict[str, object]:
+    """Topic → publisher on ``node`` of each ``chosen`` topic (topic → message type), with the
+    module docstring's QoS."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=QUEUE_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    return {t: node.create_publisher(message_class(m), t, qos) for t, m in chosen.items()}
+
+
+def _wait_for_subscriber(gate: object, wait_timeout: float, stop: Callable[[], bool],
+                         ready: Callable[[], bool]) -> None:
+    """Wait until publisher ``gate`` has a subscriber and ``ready()`` is true; ``BagError``
+    after ``wait_timeout`` s, or as soon as ``stop()`` is true."""
+    deadline = time.monotonic() + wait_timeout
+    while gate.get_subscription_count() < 1 or not ready():
+        if time.monotonic() > deadline or stop():
+            raise BagError(f"no subscriber on {gate.topic_name} after {wait_timeout:g} s")
+        time.sleep(0.01)
+
+
+def _drain(publishers: dict[str, object]) -> None:
+    """Wait until reliable subscribers acknowledged every sample (≤ 5 s a publisher; at once
+    for best-effort ones), then :data:`LINGER` s for DDS to send the last samples to
+    best-effort subscribers too."""
+    from rclpy.duration import Duration
+
+    for pub in publishers.values():
+        pub.wait_for_all_acked(Duration(seconds=5))
+    time.sleep(LINGER)
 
 
 def _one_pass(path: Path, publishers: dict, lo: int, hi: int | None, rate: float,
@@ -186,8 +212,8 @@ def _one_pass(path: Path, publishers: dict, lo: int, hi: int | None, rate: float
     return True
 
 
-def main(argv: list[str] | None = None) -> int:
-    """CLI: one-line error and exit status 1 on failure, 0 when done (or on Ctrl-C)."""
+def _parser() -> argparse.ArgumentParser:
+    """The command line of :func:`main` (the module docstring)."""
     parser = argparse.ArgumentParser(
         prog="python -m attitude_estimator.ros.replay",
         description="Play a rosbag2 bag (MCAP / SQLite) into ROS 2 with its recorded timing.",
@@ -212,6 +238,12 @@ def main(argv: list[str] | None = None) -> int:
                              "several (default /imu/data_raw, else the only */data_raw one)")
     parser.add_argument("--mag-topic", metavar="TOPIC",
                         help="a MagneticField topic to play along with --topics")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: one-line error and exit status 1 on failure, 0 when done (or on Ctrl-C)."""
+    parser = _parser()
     args = parser.parse_args(argv)
     if args.rate <= 0 or args.loop < 0:
         parser.error("--rate must be > 0 and --loop N >= 1")
@@ -223,36 +255,43 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     whole = args.start is None and args.duration is None and args.loop
     total = sum(counts[t] for t in chosen) * args.loop if whole else None
-
-    import rclpy
-    from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
-
-    stopping = []
-    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
-    node = Node("bag_player")
-    from attitude_estimator.data.progress import progress_bar
-
     try:
-        with progress_bar(f"replaying {args.bag}", total) as bar:
-            summary = play(
-                args.bag, node, rate=args.rate, loops=args.loop or None, topics=args.topics,
-                start=args.start, duration=args.duration, wait_timeout=args.wait_timeout,
-                delay=args.delay, stop=lambda: bool(stopping), imu_topic=args.imu_topic,
-                mag_topic=args.mag_topic, progress=bar.update,
-            )
+        summary = _play_in_ros(args, total)
     except BagError as error:
         print(f"replay: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
     counts = ", ".join(f"{t}: {n}" for t, n in summary.published.items())
     print(f"replay: {summary.loops} pass(es) of {args.bag} ({counts})")
     return 0
+
+
+def _play_in_ros(args: argparse.Namespace, total: int | None) -> PlaybackSummary:
+    """Start rclpy, :func:`play` as the command line ``args`` say (a progress bar of ``total``
+    messages, None: unknown) until done, SIGTERM or Ctrl-C (``KeyboardInterrupt``), and shut
+    rclpy down again."""
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
+    from attitude_estimator.data.progress import progress_bar
+
+    stopping = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
+    node = Node("bag_player")
+    try:
+        with progress_bar(f"replaying {args.bag}", total) as bar:
+            return play(
+                args.bag, node, rate=args.rate, loops=args.loop or None, topics=args.topics,
+                start=args.start, duration=args.duration, wait_timeout=args.wait_timeout,
+                delay=args.delay, stop=lambda: bool(stopping), imu_topic=args.imu_topic,
+                mag_topic=args.mag_topic, progress=bar.update,
+            )
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
