@@ -1,5 +1,9 @@
 """The node's ``/diagnostics`` status, built from a plain snapshot (no node access).
 
+The node fills a :class:`DiagnosticsSnapshot` once per period from its counters
+(:func:`merged_counts`), the period's increases (:class:`DiagnosticsPeriod`), the estimator
+(:func:`estimator_fields`) and its own settings.
+
 Three ``diagnostic_msgs/DiagnosticStatus`` entries, all with ``hardware_id`` = the IMU frame:
 
 * ``attitude_estimator: IMU input`` — arrival rate (Hz, over the last period, arrival clock),
@@ -33,9 +37,11 @@ import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.magnetometer import MagnetometerStatus, MagState
 from attitude_estimator.core.outcome import (
     MAG_CORE_OUTCOMES,
@@ -118,6 +124,63 @@ class EventWindow:
             for k, v in d.items():
                 total[k] = total.get(k, 0) + v
         return total, delta
+
+
+class DiagnosticsPeriod:
+    """What the input did in one diagnostics period: arrival rate, messages received and
+    rejected, and the counter increases over the period and over :attr:`window`."""
+
+    def __init__(self, window: float, now: float) -> None:
+        self.window = EventWindow(window)  # degradation_window
+        self._received = self._rejected = 0  # counts at the start of the period
+        self._start = now  # s, time.monotonic() at the start of the period
+
+    def advance(self, now: float, counts: Mapping[str, int]) -> dict[str, Any]:
+        """End the period at ``now`` (s) with ``counts`` (:func:`merged_counts`) and start the
+        next one; returns the period's fields of a :class:`DiagnosticsSnapshot` by name."""
+        elapsed = max(now - self._start, 1e-9)
+        received = counts["received"] - self._received
+        rejected = counts["rejected"] - self._rejected
+        self._received, self._rejected = counts["received"], counts["rejected"]
+        self._start = now
+        in_window, in_period = self.window.update(now, {k: counts[k] for k in WINDOW_KEYS})
+        return {"input_rate_hz": received / elapsed, "received_in_period": received,
+                "rejected_in_period": rejected, "window_s": self.window.window,
+                "in_window": in_window, "in_period": in_period}
+
+
+def merged_counts(estimator: Any, *own: Mapping[str, int],
+                  source_switches: int) -> dict[str, int]:
+    """Every counter the node reports: the ``estimator``'s outcome and magnetometer counts
+    plus the node's ``own`` counters (added up), every outcome and reason present (0 if never
+    seen), re-alignments, source switches and ``rejected``, the sum over :data:`REASONS`."""
+    merged = dict.fromkeys(REASONS, 0)
+    merged.update({o.value: 0 for o in Outcome})
+    merged.update(estimator.counts)
+    merged.update(estimator.mag_counts)
+    for counts in own:
+        for key, n in counts.items():
+            merged[key] = merged.get(key, 0) + n
+    merged["stamp_outlier"] = getattr(estimator, "stamp_outliers", 0)
+    merged["realigned"] = estimator.realignments
+    merged["source_switch"] = source_switches
+    merged["rejected"] = sum(merged[r] for r in REASONS)
+    return merged
+
+
+def estimator_fields(estimator: Any) -> dict[str, Any]:
+    """The ``estimator``'s fields of a :class:`DiagnosticsSnapshot` by name (state flags, gyro
+    bias in rad/s, attitude standard deviation and roll/pitch/yaw in degrees, magnetometer)."""
+    cov = estimator.covariance()
+    roll, pitch, yaw = quat.to_euler(estimator.quaternion)
+    return {
+        "initialised": bool(estimator.initialised),
+        "gating_active": bool(estimator.gating_active), "at_rest": bool(estimator.at_rest),
+        "gyro_bias": tuple(float(b) for b in estimator.gyro_bias),
+        "std_dev_deg": std_dev_deg((float(cov[0, 0]), float(cov[1, 1]), float(cov[2, 2]))),
+        "roll_pitch_yaw_deg": (math.degrees(roll), math.degrees(pitch), math.degrees(yaw)),
+        "mag": estimator.magnetometer_status(),
+    }
 
 
 def _kv(key: str, value: object) -> KeyValue:

@@ -33,7 +33,9 @@ delayed by less than the interval.
 
 Context shutdown is noticed through ``Context.on_shutdown`` (a flag read after every wait)
 instead of ``Context.ok()`` per wake-up (2.9 µs a call, measured); ``ok()`` is still asked
-before each poll of the executor's entities.
+before each poll of the executor's entities. The bare wait sets, taking messages from a
+subscription's handle and reading how a callback wants its message are rclpy internals, reached
+through :mod:`.compat` (which checks them on import).
 """
 
 from __future__ import annotations
@@ -47,13 +49,13 @@ from typing import TYPE_CHECKING, Any
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor
 from rclpy.guard_condition import GuardCondition
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import (
     SignalHandlerGuardCondition,
     SignalHandlerOptions,
     get_current_signal_handlers_options,
 )
-from rclpy.subscription import Subscription
+
+from attitude_estimator.ros import compat
 
 if TYPE_CHECKING:
     from attitude_estimator.ros.node import AttitudeEstimatorNode
@@ -112,19 +114,19 @@ class FastLoop:
         node = self._node
         raw_handlers = node.raw_handlers
         subscriptions = list(node.subscriptions)
-        self._raw: list[tuple[Any, type, Callable[[bytes], None]]] = [
-            (s.handle, s.msg_type, raw_handlers[s]) for s in subscriptions if s in raw_handlers]
+        raw = [s for s in subscriptions if s in raw_handlers]
+        self._raw: list[tuple[Callable[[type, bool], Any], type, Callable[[bytes], None]]] = [
+            (compat.message_taker(s), s.msg_type, raw_handlers[s]) for s in raw]
         self._direct = [s for s in subscriptions if s not in raw_handlers]
         for s in self._direct:
             if inspect.iscoroutinefunction(s.callback):
                 raise TypeError(f"FastLoop calls subscription callbacks directly: the "
                                 f"coroutine callback of {s.topic_name} is not supported")
-        self._subscription_handles = ([h for h, _, _ in self._raw]
-                                      + [s.handle for s in self._direct])
+        self._subscription_handles = [s.handle for s in raw + self._direct]
         sizes = (len(self._subscription_handles), len(self._guard_handles))
         if sizes != self._wait_sizes:
             self._wait_sizes = sizes
-            self._wait_set = _rclpy.WaitSet(*sizes, 0, 0, 0, 0, self._context.handle)
+            self._wait_set = compat.wait_set(self._context, *sizes)
 
         self._timers = [t.handle for t in node.timers]
         self._services = [s.handle for s in node.services]
@@ -136,7 +138,7 @@ class FastLoop:
                  len(self._services), events)
         if sizes != self._poll_sizes:
             self._poll_sizes = sizes
-            self._poll_set = _rclpy.WaitSet(*sizes, self._context.handle)
+            self._poll_set = compat.wait_set(self._context, *sizes)
 
     def _executor_work_ready(self) -> bool:
         """Zero-timeout wait on timers, services, clients, guards and waitables."""
@@ -167,8 +169,7 @@ class FastLoop:
         other in the node's order (the magnetometer before the IMU, as an executor serves
         them), and hand each to its handler; returns how many."""
         taken = 0
-        for handle, msg_type, handler in self._raw:
-            take = handle.take_message
+        for take, msg_type, handler in self._raw:
             while (message := take(msg_type, True)) is not None:
                 handler(message[0])
                 taken += 1
@@ -179,11 +180,11 @@ class FastLoop:
         as the executor does; True if any message was taken."""
         took = False
         for sub in self._direct:
-            # rclpy's own record of the callback's signature, as its executor reads it
-            with_info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
+            with_info = compat.takes_message_info(sub)
+            take = compat.message_taker(sub)
             while True:
                 with sub.handle:
-                    message = sub.handle.take_message(sub.msg_type, sub.raw)
+                    message = take(sub.msg_type, sub.raw)
                 if message is None:
                     break
                 took = True
@@ -201,15 +202,7 @@ class FastLoop:
         taken directly."""
         ws = self._wait_set
         handles = self._subscription_handles
-        taken = entered = 0
-        try:
-            for handle in handles:  # not destroyed while the wait set points at them
-                handle.__enter__()
-                entered += 1
-        except InvalidHandle:  # a subscription was destroyed since the last refresh
-            for handle in handles[:entered]:
-                handle.__exit__(None, None, None)
-            self._refresh_entities()
+        if not self._enter(handles):
             return 0
         try:
             ws.clear_entities()
@@ -227,25 +220,46 @@ class FastLoop:
             taken = self._take_raw()
             took_other = bool(self._direct) and self._take_direct()
         finally:
-            for handle in handles[:entered]:
+            for handle in handles:
                 handle.__exit__(None, None, None)
         if taken:
             self.wake_ups += 1
             self.messages_taken += taken
             if self._interval_ns:
                 self._last_take_ns = now
-        if self._stop_requested or self._shut_down:
-            return taken
+        if not (self._stop_requested or self._shut_down):
+            self._poll_when_due(took_other)
+        return taken
+
+    def _enter(self, handles: list[Any]) -> bool:
+        """Enter every subscription handle, so that none is destroyed while the wait set points
+        at it. False (nothing left entered, entities re-collected) if one was destroyed since
+        the last refresh."""
+        entered = 0
+        try:
+            for handle in handles:
+                handle.__enter__()
+                entered += 1
+        except InvalidHandle:
+            for handle in handles[:entered]:
+                handle.__exit__(None, None, None)
+            self._refresh_entities()
+            return False
+        return True
+
+    def _poll_when_due(self, took_other: bool) -> None:
+        """Poll the executor's entities when ``period`` has passed since the last poll;
+        otherwise, if a direct callback ran (``took_other``: it may have created or destroyed
+        entities), re-collect the entities."""
         now = time.monotonic_ns()
         if now >= self._next_poll_ns:
             if not self._context.ok():  # shut down without on_shutdown (belt and braces)
                 self._shut_down = True
-                return taken
+                return
             self._next_poll_ns = now + self._period_ns
             self._poll_executor()
-        elif took_other:  # a callback may have created or destroyed entities
+        elif took_other:
             self._refresh_entities()
-        return taken
 
     def _poll_executor(self) -> None:
         """Run the executor while its entities have work (bounded). Entities are re-collected

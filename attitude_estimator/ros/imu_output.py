@@ -9,18 +9,17 @@ objects. The covariance is re-evaluated at most every :data:`COVARIANCE_REFRESH`
 and at once after a (re-)initialisation. Nothing is built while nobody subscribes: the
 subscriber count is looked at every :data:`SUBSCRIBER_CHECK` s of stamps (it costs a µs), so a
 new subscriber gets its first message at most that much later. Both outputs publish through
-:func:`raw_publish`.
+:func:`.compat.raw_publish`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 from sensor_msgs.msg import Imu
 
-from attitude_estimator.ros import codec
+from attitude_estimator.ros import codec, compat
 
 COVARIANCE_REFRESH = 0.01
 """s of stamps between evaluations of the covariance: between corrections it grows by less
@@ -31,20 +30,6 @@ UNKNOWN_COVARIANCE = (-1.0,) + (0.0,) * 8
 """REP-145: ``orientation_covariance[0] = -1`` means the orientation is unknown."""
 
 
-def raw_publish(publisher: Any) -> Callable[[bytes], None]:
-    """How to publish serialised bytes on ``publisher`` at the least cost per message.
-
-    For an rclpy ``Publisher``, the ``publish_raw`` of its handle: ``Publisher.publish`` adds a
-    property lookup, the handle's context manager and two ``isinstance`` checks, 5.1 → 2.8 µs
-    per call measured (twice per IMU message: ``attitude`` and ``imu/data``). A call after the
-    publisher was destroyed raises rclpy's ``RCLError`` instead of publishing (the node only
-    destroys ``imu/data`` from a parameter callback, never during a message callback of its
-    own callback group). Anything else (a test's recorder) is called through ``publish``.
-    """
-    publish_raw = getattr(getattr(publisher, "handle", None), "publish_raw", None)
-    return publish_raw if callable(publish_raw) else publisher.publish
-
-
 class ImuOutput:
     """The ``imu/data`` publisher of ``node`` (module docstring); ``estimator`` gives the
     covariance, ``stddev`` (rad) is ``orientation_stddev``."""
@@ -52,7 +37,7 @@ class ImuOutput:
     def __init__(self, node: Any, qos: Any, estimator: Any, stddev: float) -> None:
         self._node = node
         self.publisher = node.create_publisher(Imu, "imu/data", qos)
-        self._publish = raw_publish(self.publisher)
+        self._publish = compat.raw_publish(self.publisher)
         self._estimator = estimator
         self.stddev = stddev
         self._covariance = UNKNOWN_COVARIANCE

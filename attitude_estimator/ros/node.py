@@ -23,7 +23,6 @@ Run it in any rclpy executor (the subscription callback handles one message per 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -40,28 +39,33 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu, MagneticField
 
-from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.estimator import AttitudeEstimator
 from attitude_estimator.core.outcome import Outcome
 from attitude_estimator.core.parameters import EstimatorParameters
 from attitude_estimator.data.ros_convention import quaternion_to_ros, stamp_to_seconds
-from attitude_estimator.ros import codec
-from attitude_estimator.ros.codec import CodecError, decode_imu_fast, decode_imu_sample
-from attitude_estimator.ros.diagnostics import (
-    REASONS,
-    WINDOW_KEYS,
-    DiagnosticsSnapshot,
-    EventWindow,
-    diagnostics_array,
-    std_dev_deg,
+from attitude_estimator.ros import compat
+from attitude_estimator.ros.codec import (
+    CodecError,
+    decode_imu_fast,
+    decode_imu_sample,
+    encode_quaternion_stamped,
+    quaternion_stamped_from_header,
 )
-from attitude_estimator.ros.imu_output import ImuOutput, raw_publish
+from attitude_estimator.ros.diagnostics import (
+    DiagnosticsPeriod,
+    DiagnosticsSnapshot,
+    diagnostics_array,
+    estimator_fields,
+    merged_counts,
+)
+from attitude_estimator.ros.imu_output import ImuOutput
 from attitude_estimator.ros.mag_input import MagInput
 from attitude_estimator.ros.node_parameters import (
     declare_parameters,
     estimator_field_names,
+    refusal,
+    split_changes,
     unused_parameters,
-    validate_node_value,
 )
 from attitude_estimator.ros.source_lock import (
     OTHER_SOURCE,
@@ -107,8 +111,27 @@ class AttitudeEstimatorNode(Node):
             raise
 
     def _setup(self) -> None:
-        overrides = self._parameter_overrides  # start-up values: params files and -p
+        """Parameters, estimator, inputs, outputs, diagnostics, then the parameter callbacks."""
+        overrides = compat.parameter_overrides(self)  # start-up values: params files and -p
         declare_parameters(self, overrides)  # a wrong start-up value: ValueError, one line
+        self._configure()
+        self._create_inputs()
+        self._create_outputs()
+        self._start_diagnostics()
+        self.add_on_set_parameters_callback(self._validate_parameters)  # validates only
+        self.add_post_set_parameters_callback(self._apply_parameters)  # then applies
+        for line in unused_parameters(overrides, filter(self.has_parameter, overrides)):
+            self.get_logger().warn(line)
+        p = self.estimator.params
+        self.get_logger().info(
+            f"estimating attitude from {self.subscription.topic_name} "
+            f"({self._value('qos_reliability')}, depth {self._value('qos_depth')}) to "
+            f"{self.attitude_publisher.topic_name}"
+            f"{' and ' + self.imu_output.publisher.topic_name if self.imu_output else ''}, "
+            f"EKF {'on' if p.use_ekf else 'off'}, world {p.world_frame.upper()}")
+
+    def _configure(self) -> None:
+        """The estimator and the node's settings from the declared parameters; no message yet."""
         self._estimator_fields = frozenset(estimator_field_names())
         self.estimator = AttitudeEstimator(
             EstimatorParameters(**{n: self._value(n) for n in self._estimator_fields}))
@@ -117,9 +140,7 @@ class AttitudeEstimatorNode(Node):
         self._since_publish = self._decimation - 1  # publish the very first estimate
         self._stale_timeout: float = self._value("stale_input_timeout")  # s
         self._threshold: int = self._value("degradation_threshold")
-        self._window = EventWindow(self._value("degradation_window"))
         self._lock = SourceLock(self._value("expected_frame_id"), self._value("source_timeout"))
-
         # per-message state
         self._node_counts = dict.fromkeys(_NODE_COUNTS, 0)
         self._last_arrival: float | None = None  # s, time.monotonic() of the last message
@@ -127,14 +148,14 @@ class AttitudeEstimatorNode(Node):
         self._last_rejection = ""
         self._log = ThrottledLog(self.get_logger(), WARN_INTERVAL)
 
-        # input (raw: decoded by the codec, no rclpy message objects) and outputs
+    def _create_inputs(self) -> None:
+        """The raw subscriptions (decoded by the codec, no rclpy message objects), sensor-data
+        QoS with ``qos_depth`` and ``qos_reliability``."""
         qos = QoSProfile(
-            history=qos_profile_sensor_data.history,
-            depth=self._value("qos_depth"),
+            history=qos_profile_sensor_data.history, depth=self._value("qos_depth"),
             reliability=(ReliabilityPolicy.RELIABLE if self._value("qos_reliability") ==
                          "reliable" else ReliabilityPolicy.BEST_EFFORT),
-            durability=qos_profile_sensor_data.durability,
-        )
+            durability=qos_profile_sensor_data.durability)
         self._raw_handlers: dict[Subscription, Callable[[bytes], None]] = {}
         # the magnetometer first (an executor and FastLoop serve ready subscriptions in this
         # order); either order gives the offline result: the estimator holds each sample
@@ -144,6 +165,9 @@ class AttitudeEstimatorNode(Node):
             MagneticField, "imu/mag", self.mag_input.process, qos)
         self.subscription = self._create_raw_subscription(
             Imu, "imu/data_raw", self.process_imu_bytes, qos)
+
+    def _create_outputs(self) -> None:
+        """``attitude``, ``imu/data`` (``publish_imu``) and TF (``publish_tf``)."""
         self._output_qos = QoSProfile(depth=self._value("attitude_qos_depth"),
                                       reliability=ReliabilityPolicy.RELIABLE)
         self.attitude_publisher = self.create_publisher(
@@ -153,24 +177,13 @@ class AttitudeEstimatorNode(Node):
         self._tf = make_tf_publisher(self, self._value("publish_tf"), self._value("fixed_frame"),
                                      self.get_logger().warn)
 
-        # diagnostics on the steady clock: with use_sim_time the ROS clock stands still
-        # until /clock arrives
+    def _start_diagnostics(self) -> None:
+        """``/diagnostics`` on the steady clock: with use_sim_time the ROS clock stands still
+        until /clock arrives."""
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_received = self._diag_rejected = 0
-        self._diag_time = time.monotonic()  # s
+        self._period = DiagnosticsPeriod(self._value("degradation_window"), time.monotonic())
         self.create_timer(self._value("diagnostics_period"), self.publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
-
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        for line in unused_parameters(overrides, self._parameters):
-            self.get_logger().warn(line)
-        p = self.estimator.params
-        self.get_logger().info(
-            f"estimating attitude from {self.subscription.topic_name} "
-            f"({self._value('qos_reliability')}, depth {qos.depth}) to "
-            f"{self.attitude_publisher.topic_name}"
-            f"{' and ' + self.imu_output.publisher.topic_name if self.imu_output else ''}, "
-            f"EKF {'on' if p.use_ekf else 'off'}, world {p.world_frame.upper()}")
 
     def _create_raw_subscription(self, msg_type: type, topic: str,
                                  handler: Callable[[bytes], None],
@@ -188,74 +201,109 @@ class AttitudeEstimatorNode(Node):
 
     # ------------------------------------------------------------------ per message
     def process_imu_bytes(self, buf: bytes) -> None:
-        """Handle one serialised ``sensor_msgs/Imu``: decode, filter, publish (the hot path)."""
-        counts = self._node_counts
-        counts["received"] += 1
+        """Handle one serialised ``sensor_msgs/Imu``: decode, filter, publish (the hot path).
+
+        A little-endian message of the locked source that the core simply uses runs through
+        this method alone (plus the publishing); every rarer case is a named step.
+        """
+        self._node_counts["received"] += 1
         now = self._last_arrival = time.monotonic()
         try:
             sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az, header_end = decode_imu_fast(buf)
             key = buf[16:header_end]
         except CodecError:  # big endian or malformed: the general decoder decides
-            try:
-                s = decode_imu_sample(buf)
-            except CodecError as error:
-                self._reject(_MALFORMED, f"undecodable Imu message dropped: {error}")
+            sample = self._decode_general(buf)
+            if sample is None:
                 return
-            sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az = s[:2] + s[3:10]
-            header_end = 0  # header bytes not reusable
-            key = frame_key(s.frame_id)
+            sec, nanosec, gx, gy, gz, gyro_cov0, ax, ay, az, header_end, key = sample
         lock = self._lock
         new_source = key != lock.key
-        if new_source:
-            self._last_key = key
-            verdict = lock.other(key, now)
-            if verdict == REJECT:
-                self._reject(OTHER_SOURCE, f"Imu of frame_id '{frame_name(key)}' dropped: "
-                             f"using only '{lock.frame_id}' (another IMU on "
-                             f"{self.subscription.topic_name}?)")
-                return
-            if verdict == SWITCH:
-                self._switch_source(key)
-        else:
+        if not new_source:
             lock.last_seen = now
-        if gyro_cov0 == -1.0:
-            self._reject(_NO_GYRO, "Imu without angular velocity (covariance[0] == -1) "
-                         "dropped: this estimator needs a gyro")
+        elif not self._admit_source(key, now):
             return
-        if nanosec >= 1_000_000_000 or sec < 0:
-            self._reject(_INVALID_STAMP, f"Imu with stamp sec={sec} nanosec={nanosec} dropped: "
-                         "not a valid ROS time (negative, or nanosec ≥ 10⁹)")
+        if gyro_cov0 == -1.0 or nanosec >= 1_000_000_000 or sec < 0:
+            self._reject_unusable(sec, nanosec, gyro_cov0)
             return
         stamp = stamp_to_seconds(sec, nanosec)
-        est = self.estimator
-        outcome = est.update(stamp, gx, gy, gz, ax, ay, az)
-        if outcome is not _USED:
-            if not outcome.accepted:
-                if outcome is not _HELD:  # held: the next sample decides, nothing to warn of
-                    self._reject(outcome.value, f"Imu sample rejected ({outcome.value}) at "
-                                 f"stamp {stamp:.6f} s", counted=True)
-                return
-            self._log_outcome(outcome, stamp)
+        outcome = self.estimator.update(stamp, gx, gy, gz, ax, ay, az)
+        if outcome is not _USED and not self._accepted(outcome, stamp):
+            return
         if new_source:
             lock.take(key, now)
         self._since_publish += 1
-        if self._since_publish < self._decimation:
-            return
-        self._since_publish = 0
-        x, y, z, w = quaternion_to_ros(est.quaternion)
+        if self._since_publish >= self._decimation:
+            self._since_publish = 0
+            self._publish_estimate(buf, header_end, sec, nanosec, key, stamp)
+
+    def _decode_general(self, buf: bytes) -> tuple | None:
+        """The fields :meth:`process_imu_bytes` needs of a message the fast decoder refused, by
+        the general decoder (``header_end`` 0: its header bytes are not reused); None, the
+        message rejected, if it is malformed."""
+        try:
+            s = decode_imu_sample(buf)
+        except CodecError as error:
+            self._reject(_MALFORMED, f"undecodable Imu message dropped: {error}")
+            return None
+        return (*s[:2], *s[3:10], 0, frame_key(s.frame_id))
+
+    def _admit_source(self, key: bytes, now: float) -> bool:
+        """Whether a message of frame ``key``, not the locked source's, goes on (the lock
+        decides: :mod:`.source_lock`); a switch of source resets the estimator first."""
+        self._last_key = key
+        verdict = self._lock.other(key, now)
+        if verdict == REJECT:
+            self._reject(OTHER_SOURCE, f"Imu of frame_id '{frame_name(key)}' dropped: "
+                         f"using only '{self._lock.frame_id}' (another IMU on "
+                         f"{self.subscription.topic_name}?)")
+            return False
+        if verdict == SWITCH:  # the locked IMU timed out and key takes over
+            self.estimator.reset()
+            self.get_logger().warn(
+                f"IMU source switched to frame_id '{frame_name(key)}': the locked one was "
+                f"silent for more than source_timeout ({self._lock.timeout:g} s); filter reset")
+        return True
+
+    def _reject_unusable(self, sec: int, nanosec: int, gyro_cov0: float) -> None:
+        """Reject a message without gyro, or else one whose stamp is no valid ROS time."""
+        if gyro_cov0 == -1.0:
+            self._reject(_NO_GYRO, "Imu without angular velocity (covariance[0] == -1) "
+                         "dropped: this estimator needs a gyro")
+        else:
+            self._reject(_INVALID_STAMP, f"Imu with stamp sec={sec} nanosec={nanosec} dropped: "
+                         "not a valid ROS time (negative, or nanosec ≥ 10⁹)")
+
+    def _accepted(self, outcome: Outcome, stamp: float) -> bool:
+        """Whether a sample the core did not simply use has an estimate to publish: a rejected
+        one is warned about (a held one is not: the next sample decides), an accepted one
+        logged (:meth:`_log_outcome`)."""
+        if not outcome.accepted:
+            if outcome is not _HELD:
+                self._reject(outcome.value, f"Imu sample rejected ({outcome.value}) at "
+                             f"stamp {stamp:.6f} s", counted=True)
+            return False
+        self._log_outcome(outcome, stamp)
+        return True
+
+    def _publish_estimate(self, buf: bytes, header_end: int, sec: int, nanosec: int,
+                          key: bytes, stamp: float) -> None:
+        """Publish the estimate after the input ``buf`` (its stamp, its frame ``key`` unless
+        ``frame_id`` overrides it) on ``attitude``, ``imu/data`` and TF; an estimate that is
+        not a finite unit quaternion is counted (``invalid_output``) instead."""
+        x, y, z, w = quaternion_to_ros(self.estimator.quaternion)
         if not abs(w * w + x * x + y * y + z * z - 1.0) <= UNIT_TOLERANCE:  # NaN fails too
-            counts["invalid_output"] += 1
+            self._node_counts["invalid_output"] += 1
             self._log.warn("invalid_output", f"estimate (x, y, z, w) = {(x, y, z, w)} is "
                            "not a finite unit quaternion: not published")
             return
         override = self._frame_override
         if header_end and not override:  # copy the input's header bytes
-            out = codec.quaternion_stamped_from_header(buf, header_end, x, y, z, w)
+            out = quaternion_stamped_from_header(buf, header_end, x, y, z, w)
         else:
-            out = codec.encode_quaternion_stamped(sec, nanosec, override or frame_name(key),
-                                                  x, y, z, w)
+            out = encode_quaternion_stamped(sec, nanosec, override or frame_name(key),
+                                            x, y, z, w)
         self._publish_attitude(out)
-        counts["published"] += 1
+        self._node_counts["published"] += 1
         if self.imu_output is not None:
             self.imu_output.publish(buf, header_end, stamp, (x, y, z, w), override)
         if self._tf is not None:
@@ -264,13 +312,13 @@ class AttitudeEstimatorNode(Node):
     @property
     def attitude_publisher(self) -> Any:
         """The ``attitude`` publisher; assigning one (a test's recorder) also routes the hot
-        path's publishing through it (:func:`.imu_output.raw_publish`)."""
+        path's publishing through it (:func:`.compat.raw_publish`)."""
         return self._attitude_publisher
 
     @attitude_publisher.setter
     def attitude_publisher(self, publisher: Any) -> None:
         self._attitude_publisher = publisher
-        self._publish_attitude = raw_publish(publisher)
+        self._publish_attitude = compat.raw_publish(publisher)
 
     def _set_publish_imu(self, on: bool) -> None:
         """Create or destroy the ``imu/data`` output (:mod:`.imu_output`)."""
@@ -280,13 +328,6 @@ class AttitudeEstimatorNode(Node):
         elif not on and self.imu_output is not None:
             output, self.imu_output = self.imu_output, None
             output.destroy()
-
-    def _switch_source(self, key: bytes) -> None:
-        """The locked IMU timed out and ``key`` takes over: reset the estimator first."""
-        self.estimator.reset()
-        self.get_logger().warn(
-            f"IMU source switched to frame_id '{frame_name(key)}': the locked one was silent "
-            f"for more than source_timeout ({self._lock.timeout:g} s); filter reset")
 
     # ------------------------------------------------------------------ diagnostics
     def publish_diagnostics(self) -> None:
@@ -299,50 +340,25 @@ class AttitudeEstimatorNode(Node):
         """Current values for /diagnostics; advances the per-period counters and the window."""
         counts = self.counts
         now = time.monotonic()
-        elapsed = max(now - self._diag_time, 1e-9)
-        received = counts["received"] - self._diag_received
-        rejected = counts["rejected"] - self._diag_rejected
-        self._diag_received, self._diag_rejected = counts["received"], counts["rejected"]
-        self._diag_time = now
-        in_window, in_period = self._window.update(now, {k: counts[k] for k in WINDOW_KEYS})
-        est = self.estimator
-        cov = est.covariance()
-        roll, pitch, yaw = quat.to_euler(est.quaternion)
-        since = None if self._last_arrival is None else now - self._last_arrival
+        period = self._period.advance(now, counts)
         lock = self._lock
         return DiagnosticsSnapshot(
             frame_id=self._frame_override or lock.frame_id or frame_name(self._last_key),
-            counts=counts, input_rate_hz=received / elapsed, received_in_period=received,
-            rejected_in_period=rejected, seconds_since_input=since,
-            stale_input_timeout=self._stale_timeout, initialised=bool(est.initialised),
-            use_ekf=bool(self._value("use_ekf")), gating_active=bool(est.gating_active),
-            at_rest=bool(est.at_rest), gyro_bias=tuple(float(b) for b in est.gyro_bias),
-            std_dev_deg=std_dev_deg((float(cov[0, 0]), float(cov[1, 1]), float(cov[2, 2]))),
-            roll_pitch_yaw_deg=(math.degrees(roll), math.degrees(pitch), math.degrees(yaw)),
-            topic=self.subscription.topic_name, window_s=self._window.window,
-            threshold=self._threshold, in_window=in_window, in_period=in_period,
-            other_frames=lock.rejected_since(now - self._window.window),
+            counts=counts, **period, **estimator_fields(self.estimator),
+            seconds_since_input=None if self._last_arrival is None else now - self._last_arrival,
+            stale_input_timeout=self._stale_timeout, use_ekf=bool(self._value("use_ekf")),
+            topic=self.subscription.topic_name, threshold=self._threshold,
+            other_frames=lock.rejected_since(now - self._period.window.window),
             expected_frame_id=self._value("expected_frame_id"),
             publishers=self.subscription.get_publisher_count(),
-            last_rejection=self._last_rejection, mag=est.magnetometer_status(),
-            mag_topic=self.mag_subscription.topic_name,
+            last_rejection=self._last_rejection, mag_topic=self.mag_subscription.topic_name,
         )
 
     @property
     def counts(self) -> dict[str, int]:
         """Outcome counts of the estimator plus the node's own (received, published, ...)."""
-        est = self.estimator
-        merged = dict.fromkeys(REASONS, 0)
-        merged.update({o.value: 0 for o in Outcome})
-        merged.update(est.counts)
-        merged.update(est.mag_counts)
-        for key, n in (*self._node_counts.items(), *self.mag_input.counts.items()):
-            merged[key] = merged.get(key, 0) + n
-        merged["stamp_outlier"] = getattr(est, "stamp_outliers", 0)
-        merged["realigned"] = est.realignments
-        merged["source_switch"] = self._lock.switches
-        merged["rejected"] = sum(merged[r] for r in REASONS)
-        return merged
+        return merged_counts(self.estimator, self._node_counts, self.mag_input.counts,
+                             source_switches=self._lock.switches)
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -353,37 +369,27 @@ class AttitudeEstimatorNode(Node):
     def _value(self, name: str) -> Any:
         return self.get_parameter(name).value
 
-    def _on_set_parameters(self, parameters: Sequence[Parameter]) -> SetParametersResult:
-        """Validate a parameter change as a whole and apply it; refuse it otherwise.
+    def _validate_parameters(self, parameters: Sequence[Parameter]) -> SetParametersResult:
+        """On-set callback: accept or refuse a change as a whole (:func:`.refusal`); changes
+        nothing (:meth:`_apply_parameters` does, once rclpy has set the values)."""
+        reason = refusal(parameters, self.estimator_parameters)
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
 
-        Estimator fields: a new :class:`EstimatorParameters` is built with ``replace`` (its
-        validation is the authority) and handed to the running estimator, which keeps its
-        state. Node fields: checked by :func:`.validate_node_value` (ranges and types by the
-        descriptors), then applied by :meth:`_apply_node_parameter`.
-        """
-        core: dict[str, Any] = {}
-        node: dict[str, Any] = {}
-        for param in parameters:
-            if param.name in self._estimator_fields:
-                core[param.name] = param.value
-            else:
-                reason = validate_node_value(param.name, param.value)
-                if reason:
-                    return SetParametersResult(successful=False, reason=reason)
-                node[param.name] = param.value
+    def _apply_parameters(self, parameters: Sequence[Parameter]) -> None:
+        """Post-set callback: apply an accepted change, the estimator fields first (a new
+        :class:`EstimatorParameters` for the running estimator, which keeps its state)."""
+        core, node = split_changes(parameters)
         if core:
-            try:
-                new = self.estimator_parameters.replace(**core)
-            except (ValueError, TypeError) as error:
-                return SetParametersResult(successful=False, reason=str(error))
             old = self.estimator_parameters
+            new = old.replace(**core)
             changed = sorted(f for f in core if getattr(old, f) != getattr(new, f))
             self.estimator.set_parameters(new)
             self.get_logger().info(
                 f"estimator parameters changed ({', '.join(changed) or 'none'}); state kept")
         for name, value in node.items():
             self._apply_node_parameter(name, value)
-        return SetParametersResult(successful=True)
 
     def _apply_node_parameter(self, name: str, value: Any) -> None:
         """Apply a validated change of a node parameter (read-only ones never get here;
@@ -401,7 +407,7 @@ class AttitudeEstimatorNode(Node):
             self.imu_output.stddev = value
             self.imu_output.restart()
         elif name == "degradation_window":
-            self._window.window = value
+            self._period.window.window = value
         elif name == "degradation_threshold":
             self._threshold = value
         elif name == "source_timeout":

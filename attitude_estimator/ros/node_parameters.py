@@ -5,6 +5,7 @@ of the same name whose descriptor (description with unit, FloatingPointRange/Int
 allowed choices) is built from the field metadata, so the two can never disagree. The node's
 own parameters are listed in :data:`NODE_PARAMETERS` with the same kind of metadata.
 ``config/attitude_estimator.yaml`` lists all of them with their defaults (a test checks that).
+A change at runtime is judged as a whole by :func:`refusal` before rclpy sets it.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 import sys
 import textwrap
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -257,6 +258,35 @@ def validate_node_value(name: str, value: Any) -> str | None:
     spec = _NODE_BY_NAME.get(name)
     if spec is not None and spec.choices is not None and value not in spec.choices:
         return f"{name}: {value!r} is not one of {', '.join(spec.choices)}"
+    return None
+
+
+def split_changes(parameters: Sequence[Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(estimator fields, node fields)`` of the rclpy ``parameters`` of one change, each
+    name → value (the last one given of a name wins)."""
+    fields = EstimatorParameters.field_metadata()
+    core: dict[str, Any] = {}
+    node: dict[str, Any] = {}
+    for param in parameters:
+        (core if param.name in fields else node)[param.name] = param.value
+    return core, node
+
+
+def refusal(parameters: Sequence[Any], current: EstimatorParameters) -> str | None:
+    """Why the change of the rclpy ``parameters`` (set together) is refused, in one line;
+    None if it is accepted. Node fields are checked by :func:`validate_node_value` (ranges and
+    types by the descriptors, before this is asked), the first refused one's reason wins;
+    estimator fields by building the new :class:`EstimatorParameters` from ``current`` with
+    ``replace``, whose validation is the authority."""
+    fields = EstimatorParameters.field_metadata()
+    for param in parameters:
+        reason = None if param.name in fields else validate_node_value(param.name, param.value)
+        if reason:
+            return reason
+    try:
+        current.replace(**split_changes(parameters)[0])
+    except (ValueError, TypeError) as error:
+        return str(error)
     return None
 
 

@@ -21,7 +21,8 @@ after CPython's own start-up (≈ 40 ms, see the README) ends the process cleanl
 The handlers are ours, not rclpy's: rclpy's shut the context down from another thread while
 this one may still be tearing down publishers. Invalid start-up parameters (a wrong type, a
 value out of range, an unknown choice, a params file that does not parse) print one line on
-stderr and exit with status 1.
+stderr and exit with status 1, and so does an rclpy the node was not written for
+(:mod:`.compat`: it names the version found and what is missing) or none at all.
 """
 
 from __future__ import annotations
@@ -113,20 +114,37 @@ def main(args: list[str] | None = None) -> int:
         if "-h" in own or "--help" in own:
             print(USAGE, end="")
             return 0
-        import rclpy
-        from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        from attitude_estimator.ros.fast_loop import FastLoop
-        from attitude_estimator.ros.node import AttitudeEstimatorNode
+        # the heavy imports (rclpy, numpy, filterpy: ≈ 1 s) while a signal abandons them
+        from attitude_estimator.ros import fast_loop, node  # noqa: F401
         stop.importing = False
     except _Interrupted:
         return _ignore_signals(0)
+    except ImportError as error:  # no rclpy, or not one .compat supports (it names what lacks)
+        if error.name != "rclpy":
+            raise
+        print(f"attitude_estimator: cannot start: {_one_line(error)}", file=sys.stderr)
+        return _ignore_signals(1)
+    return _ignore_signals(_run(argv, stop))
+
+
+def _run(argv: list[str], stop: StopRequest) -> int:
+    """Start rclpy with ``argv``, run the node in a :class:`~.fast_loop.FastLoop` until
+    ``stop`` is requested (or the context shuts down), destroy both and shut rclpy down;
+    returns the exit status (1 after a one-line error)."""
+    import gc
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from attitude_estimator.ros.fast_loop import FastLoop
+    from attitude_estimator.ros.node import AttitudeEstimatorNode
+
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as error:  # rcl: a params file that does not parse, bad --ros-args
         print(f"attitude_estimator: cannot start: {_one_line(error)}", file=sys.stderr)
-        return _ignore_signals(1)
+        return 1
     node = loop = None
     status = 0
     try:
@@ -135,8 +153,6 @@ def main(args: list[str] | None = None) -> int:
         executor.add_node(node)
         loop = FastLoop(node, executor)
         stop.on_stop(loop.request_stop)
-        import gc
-
         gc.collect()
         gc.freeze()  # start-up objects (rclpy, numpy, scipy) out of the collector's way
         if not stop.requested:
@@ -153,7 +169,7 @@ def main(args: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return _ignore_signals(status)
+    return status
 
 
 def _ignore_signals(status: int) -> int:
