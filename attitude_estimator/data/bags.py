@@ -36,11 +36,13 @@ covariances (``None`` where unknown: zero or negative). Every failure is a :clas
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from attitude_estimator.data.recording import LoadError, Recording, nominal_rate
+from attitude_estimator.data.progress import StepProgress
+from attitude_estimator.data.recording import LoadError, Recording, nominal_rate, one_line
 from attitude_estimator.data.reference import interpolate_reference, match_exact
 from attitude_estimator.data.ros_convention import (
     quaternion_from_ros,
@@ -105,12 +107,6 @@ def typestore() -> object:
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def _reason(error: BaseException) -> str:
-    """An exception as one line of text."""
-    text = " ".join(str(error).split())
-    return text or type(error).__name__
-
-
 class _Bag:
     """An open bag: ``with _Bag(path) as bag`` → ``bag.reader`` (rosbags AnyReader)."""
 
@@ -126,7 +122,7 @@ class _Bag:
             self.reader = AnyReader([self.path], default_typestore=typestore())
             self.reader.open()
         except Exception as error:  # rosbags raises several types for bad files
-            reason = f"corrupt, truncated or not a rosbag2 bag ({_reason(error)})"
+            reason = f"corrupt, truncated or not a rosbag2 bag ({one_line(error)})"
             raise BagError(f"{self.path}: {reason}") from None
         return self
 
@@ -161,14 +157,14 @@ class _Bag:
         except BagError:
             raise
         except Exception as error:
-            raise BagError(f"{self.path}: corrupt or truncated bag ({_reason(error)})") from None
+            raise BagError(f"{self.path}: corrupt or truncated bag ({one_line(error)})") from None
 
     def decode(self, raw: bytes, msgtype: str) -> object:
         """The rosbags message object of one raw CDR message."""
         try:
             return self.reader.deserialize(raw, msgtype)
         except Exception as error:
-            raise BagError(f"{self.path}: cannot decode a {msgtype} ({_reason(error)})") from None
+            raise BagError(f"{self.path}: cannot decode a {msgtype} ({one_line(error)})") from None
 
 
 def bag_topics(path: str | Path) -> dict[str, str]:
@@ -306,8 +302,81 @@ def _kind(bag: _Bag, topics: dict[str, str], ref: str | None, has_mov: bool) -> 
     return "estimate" if topics[ref] == IMU_TYPE else "truth"
 
 
-_pick_imu, _pick_reference, _pick_mag = imu_topic, reference_topic, mag_topic
-# (load_bag's keyword arguments share these names)
+@dataclass(frozen=True)
+class _Choice:
+    """The topics :func:`load_bag` reads (the module doc says how each is chosen)."""
+
+    imu: str
+    reference: str | None
+    mag: str | None
+    movement: bool
+    """The bag has BROAD's motion phases (``/ground_truth/movement``, a Bool)."""
+
+    @property
+    def wanted(self) -> list[str]:
+        """Every topic to read, once each: IMU, reference, movement, magnetometer."""
+        return list(dict.fromkeys(
+            [self.imu] + [self.reference] * (self.reference is not None)
+            + [MOVEMENT_TOPIC] * self.movement + [self.mag] * (self.mag is not None)))
+
+
+def _chosen_topics(topics: dict[str, str], path: Path, imu: str | None,
+                   reference: str | None, mag: str | None) -> _Choice:
+    """The :class:`_Choice` of a bag with ``topics`` for the requested names (``None``: the
+    defaults). Raises :class:`BagError`."""
+    return _Choice(imu=imu_topic(topics, path, imu),
+                   reference=reference_topic(topics, path, reference),
+                   mag=mag_topic(topics, path, mag),
+                   movement=topics.get(MOVEMENT_TOPIC) == MOVEMENT_TYPE)
+
+
+@dataclass
+class _Streams:
+    """What :func:`_read` decoded, per stream in bag order: the IMU samples (header stamps
+    in ns and s, rate rad/s, specific force m/s², the first frame id and noise variances),
+    the reference's stamps (ns) and quaternions (w, x, y, z), the motion phases by bag time
+    (ns) and the magnetometer's stamps (ns) and field (T)."""
+
+    orientation: Callable[[object], object] | None
+    """Where the reference's message type keeps its orientation (:data:`REFERENCE_TYPES`)."""
+    imu_ns: list[int] = field(default_factory=list)
+    imu_seconds: list[float] = field(default_factory=list)
+    gyro: list[tuple[float, float, float]] = field(default_factory=list)
+    accel: list[tuple[float, float, float]] = field(default_factory=list)
+    frame_id: str = ""
+    variances: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+    reference_ns: list[int] = field(default_factory=list)
+    reference_q: list[np.ndarray] = field(default_factory=list)
+    movement: dict[int, bool] = field(default_factory=dict)
+    mag_ns: list[int] = field(default_factory=list)
+    mag_field: list[tuple[float, float, float]] = field(default_factory=list)
+
+    def add_imu(self, msg: object) -> None:
+        """One ``Imu`` sample; the first one gives the noise variances."""
+        stamp = msg.header.stamp
+        if not self.imu_ns:
+            self.variances = (_variance(msg.angular_velocity_covariance),
+                              _variance(msg.linear_acceleration_covariance))
+        self.imu_ns.append(stamp_to_nanoseconds(stamp.sec, stamp.nanosec))
+        self.imu_seconds.append(stamp_to_seconds(stamp.sec, stamp.nanosec))
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        self.gyro.append((w.x, w.y, w.z))
+        self.accel.append((a.x, a.y, a.z))
+        self.frame_id = self.frame_id or msg.header.frame_id
+
+    def add_reference(self, msg: object, msgtype: str) -> None:
+        """One reference orientation (skipped: an ``Imu`` that carries none, REP-145)."""
+        if msgtype == IMU_TYPE and msg.orientation_covariance[0] == -1.0:
+            return
+        q = self.orientation(msg)
+        self.reference_ns.append(_stamp_ns(msg))
+        self.reference_q.append(quaternion_from_ros((q.x, q.y, q.z, q.w)))
+
+    def add_mag(self, msg: object) -> None:
+        """One ``MagneticField`` sample."""
+        b = msg.magnetic_field
+        self.mag_ns.append(_stamp_ns(msg))
+        self.mag_field.append((b.x, b.y, b.z))
 
 
 def load_bag(path: str | Path, imu_topic: str | None = None,
@@ -330,96 +399,91 @@ def load_bag(path: str | Path, imu_topic: str | None = None,
     path = Path(path)
     with _Bag(path) as bag:
         topics = bag.topics()
-        imu = _pick_imu(topics, path, imu_topic)
-        ref = _pick_reference(topics, path, reference_topic)
-        mag = _pick_mag(topics, path, mag_topic)
-        has_mov = topics.get(MOVEMENT_TOPIC) == MOVEMENT_TYPE
-        wanted = list(dict.fromkeys(
-            [imu] + [ref] * (ref is not None) + [MOVEMENT_TOPIC] * has_mov
-            + [mag] * (mag is not None)))
-        kind = _kind(bag, topics, ref, has_mov)
-        streams = _read(bag, wanted, imu, ref, mag, progress)
-    imu_ns, imu_sec, gyro, accel, frame_id, variances, ref_ns, ref_q, mov, mag_ns, field = streams
-    if not imu_ns:
-        raise BagError(f"{path}: topic {imu} holds no messages")
-    if ref is not None and not ref_ns:
-        raise BagError(f"{path}: reference topic {ref} holds no orientation"
-                       + (" (orientation_covariance[0] = -1 in every message)"
-                          if topics[ref] == IMU_TYPE else ""))
-    stamps_ns = np.asarray(imu_ns, dtype=np.int64)
-    reference = ref_ns_arr = ref_q_arr = None
-    if ref is not None:
-        ref_ns_arr = np.asarray(ref_ns, dtype=np.int64).reshape(-1)
-        ref_q_arr = np.asarray(ref_q, dtype=np.float64).reshape(-1, 4)
-        if has_mov:
-            reference = match_exact(stamps_ns, ref_ns_arr, ref_q_arr)
-        else:
-            reference = interpolate_reference(stamps_ns, ref_ns_arr, ref_q_arr)
-    movement = np.array([mov.get(int(t), False) for t in stamps_ns]) if has_mov else None
-    stamps = np.asarray(imu_sec, dtype=np.float64)
-    notes = []
-    if imu_topic is None and sum(m == IMU_TYPE for m in topics.values()) > 1:
-        notes.append(f"{path}: IMU from {imu} (the bag has several Imu topics; choose with "
-                     "--imu-topic)")
+        choice = _chosen_topics(topics, path, imu_topic, reference_topic, mag_topic)
+        kind = _kind(bag, topics, choice.reference, choice.movement)
+        streams = _read(bag, choice, progress)
+    _check_streams(streams, choice, topics, path)
+    stamps_ns = np.asarray(streams.imu_ns, dtype=np.int64)
+    stamps = np.asarray(streams.imu_seconds, dtype=np.float64)
+    ref_ns, ref_q = (None, None) if choice.reference is None else (
+        np.asarray(streams.reference_ns, dtype=np.int64).reshape(-1),
+        np.asarray(streams.reference_q, dtype=np.float64).reshape(-1, 4))
     return Recording(
         name=path.stem if path.is_file() else path.name,
         stamps=stamps,
-        gyro=np.asarray(gyro, dtype=np.float64),
-        accel=np.asarray(accel, dtype=np.float64),
-        reference=reference,
-        movement=movement,
+        gyro=np.asarray(streams.gyro, dtype=np.float64),
+        accel=np.asarray(streams.accel, dtype=np.float64),
+        reference=_reference_at_imu(stamps_ns, ref_ns, ref_q, exact=choice.movement),
+        movement=(np.array([streams.movement.get(int(t), False) for t in stamps_ns])
+                  if choice.movement else None),
         kind=kind,
         source=str(path),
-        frame_id=frame_id or "imu_link",
+        frame_id=streams.frame_id or "imu_link",
         rate_hz=nominal_rate(stamps),
         stamps_ns=stamps_ns,
-        reference_stamps_ns=ref_ns_arr,
-        reference_samples=ref_q_arr,
-        gyro_variance=variances[0],
-        accel_variance=variances[1],
-        mag=None if mag is None else np.asarray(field, dtype=np.float64).reshape(-1, 3),
-        mag_stamps_ns=None if mag is None else np.asarray(mag_ns, dtype=np.int64).reshape(-1),
-        reference_name="" if ref is None else f"{ref} ({topics[ref].rsplit('/', 1)[-1]})",
-        warnings=tuple(notes),
+        reference_stamps_ns=ref_ns,
+        reference_samples=ref_q,
+        gyro_variance=streams.variances[0],
+        accel_variance=streams.variances[1],
+        mag=(None if choice.mag is None
+             else np.asarray(streams.mag_field, dtype=np.float64).reshape(-1, 3)),
+        mag_stamps_ns=(None if choice.mag is None
+                       else np.asarray(streams.mag_ns, dtype=np.int64).reshape(-1)),
+        reference_name=("" if choice.reference is None else
+                        f"{choice.reference} ({topics[choice.reference].rsplit('/', 1)[-1]})"),
+        warnings=_imu_note(topics, path, choice.imu, imu_topic),
     )
 
 
-def _read(bag: _Bag, wanted: list[str], imu: str, ref: str | None, mag: str | None,
-          progress: Callable[[int, int], None] | None) -> tuple:
-    """Decode the ``wanted`` topics of an open bag into per-stream lists."""
-    imu_ns, imu_sec, gyro, accel = [], [], [], []
-    ref_ns, ref_q, mov, mag_ns, field = [], [], {}, [], []
-    frame_id = ""
-    variances = (None, None)
-    orientation = REFERENCE_TYPES.get(bag.topics().get(ref, ""))
-    pending, total = 0, bag.count(wanted)
+def _read(bag: _Bag, choice: _Choice, progress: Callable[[int, int], None] | None
+          ) -> _Streams:
+    """Decode the chosen topics of an open bag, in bag order; ``progress`` as for
+    :func:`load_bag`."""
+    streams = _Streams(REFERENCE_TYPES.get(bag.topics().get(choice.reference, "")))
+    wanted = choice.wanted
+    counter = StepProgress(progress, bag.count(wanted), PROGRESS_STEP)
     for topic, msgtype, bag_time, raw in bag.messages(wanted):
         msg = bag.decode(raw, msgtype)
-        if topic == imu:
-            stamp = msg.header.stamp
-            if not imu_ns:
-                variances = (_variance(msg.angular_velocity_covariance),
-                             _variance(msg.linear_acceleration_covariance))
-            imu_ns.append(stamp_to_nanoseconds(stamp.sec, stamp.nanosec))
-            imu_sec.append(stamp_to_seconds(stamp.sec, stamp.nanosec))
-            w, a = msg.angular_velocity, msg.linear_acceleration
-            gyro.append((w.x, w.y, w.z))
-            accel.append((a.x, a.y, a.z))
-            frame_id = frame_id or msg.header.frame_id
-        if topic == ref and not (msgtype == IMU_TYPE and msg.orientation_covariance[0] == -1.0):
-            q = orientation(msg)
-            ref_ns.append(_stamp_ns(msg))
-            ref_q.append(quaternion_from_ros((q.x, q.y, q.z, q.w)))
+        if topic == choice.imu:
+            streams.add_imu(msg)
+        if topic == choice.reference:
+            streams.add_reference(msg, msgtype)
         if topic == MOVEMENT_TOPIC:
-            mov[bag_time] = bool(msg.data)
-        if topic == mag:
-            b = msg.magnetic_field
-            mag_ns.append(_stamp_ns(msg))
-            field.append((b.x, b.y, b.z))
-        pending += 1
-        if progress is not None and pending >= PROGRESS_STEP:
-            progress(pending, total)
-            pending = 0
-    if progress is not None and pending:
-        progress(pending, total)
-    return imu_ns, imu_sec, gyro, accel, frame_id, variances, ref_ns, ref_q, mov, mag_ns, field
+            streams.movement[bag_time] = bool(msg.data)
+        if topic == choice.mag:
+            streams.add_mag(msg)
+        counter.advance()
+    counter.finish()
+    return streams
+
+
+def _check_streams(streams: _Streams, choice: _Choice, topics: dict[str, str],
+                   path: Path) -> None:
+    """Refuse a bag whose IMU topic is empty or whose reference topic has no orientation
+    (:class:`BagError`)."""
+    if not streams.imu_ns:
+        raise BagError(f"{path}: topic {choice.imu} holds no messages")
+    if choice.reference is not None and not streams.reference_ns:
+        raise BagError(f"{path}: reference topic {choice.reference} holds no orientation"
+                       + (" (orientation_covariance[0] = -1 in every message)"
+                          if topics[choice.reference] == IMU_TYPE else ""))
+
+
+def _reference_at_imu(stamps_ns: np.ndarray, ref_ns: np.ndarray | None,
+                      ref_q: np.ndarray | None, exact: bool) -> np.ndarray | None:
+    """(N, 4) the reference at the IMU stamps (ns): matched exactly where it shares the IMU
+    clock (``exact``: BROAD bags), else slerped (:mod:`.reference`); ``None`` without one."""
+    if ref_ns is None:
+        return None
+    if exact:
+        return match_exact(stamps_ns, ref_ns, ref_q)
+    return interpolate_reference(stamps_ns, ref_ns, ref_q)
+
+
+def _imu_note(topics: dict[str, str], path: Path, imu: str, requested: str | None
+              ) -> tuple[str, ...]:
+    """A warning when the IMU topic was picked among several ``Imu`` topics unasked."""
+    if requested is None and sum(m == IMU_TYPE for m in topics.values()) > 1:
+        return (f"{path}: IMU from {imu} (the bag has several Imu topics; choose with "
+                "--imu-topic)",)
+    return ()

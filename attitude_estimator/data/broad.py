@@ -32,9 +32,32 @@ def load_broad(path: str | Path) -> Recording:
         LoadError: unreadable or corrupt file, missing datasets or attribute, inconsistent
             lengths, invalid sampling rate.
     """
+    path = Path(path)
+    rate, arrays = _read_trial(path)
+    if not np.isfinite(rate) or rate <= 0.0:
+        raise LoadError(f"{path}: invalid sampling_rate {rate}")
+    stamps = np.arange(len(arrays["gyro"]), dtype=np.float64) / rate
+    try:
+        return Recording(
+            name=path.stem,
+            stamps=stamps,
+            kind="broad",
+            source=str(path),
+            rate_hz=rate,
+            gyro_variance=np.full(3, GYRO_VARIANCE),
+            accel_variance=np.full(3, ACCEL_VARIANCE),
+            **arrays,
+        )
+    except ValueError as error:
+        raise LoadError(f"{path}: inconsistent datasets: {error}") from None
+
+
+def _read_trial(path: Path) -> tuple[float, dict[str, np.ndarray | None]]:
+    """(sampling rate Hz, the trial's arrays as :class:`Recording` fields: ``gyro`` rad/s,
+    ``accel`` m/s², ``reference``, ``movement``, ``mag`` T or ``None``) of a BROAD file.
+    Raises LoadError: not HDF5, a dataset or the rate attribute missing."""
     import h5py
 
-    path = Path(path)
     try:
         with h5py.File(path, "r") as f:
             missing = [name for name in DATASETS if name not in f]
@@ -43,34 +66,16 @@ def load_broad(path: str | Path) -> Recording:
             if "sampling_rate" not in f.attrs:
                 raise LoadError(f"{path}: missing attribute sampling_rate")
             rate = float(np.asarray(f.attrs["sampling_rate"]).reshape(-1)[0])
-            gyro = np.asarray(f["imu_gyr"], dtype=np.float64)
-            accel = np.asarray(f["imu_acc"], dtype=np.float64)
-            reference = np.asarray(f["opt_quat"], dtype=np.float64)
-            movement = np.asarray(f["movement"]).astype(bool).reshape(-1)
-            mag = (np.asarray(f[MAG_DATASET], dtype=np.float64) * TESLA_PER_MICROTESLA
-                   if MAG_DATASET in f else None)
+            return rate, {
+                "gyro": np.asarray(f["imu_gyr"], dtype=np.float64),
+                "accel": np.asarray(f["imu_acc"], dtype=np.float64),
+                "reference": np.asarray(f["opt_quat"], dtype=np.float64),
+                "movement": np.asarray(f["movement"]).astype(bool).reshape(-1),
+                "mag": (np.asarray(f[MAG_DATASET], dtype=np.float64) * TESLA_PER_MICROTESLA
+                        if MAG_DATASET in f else None),
+            }
     except LoadError:
         raise
     except OSError as error:  # h5py raises OSError for non-HDF5 / truncated files
         reason = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise LoadError(f"{path}: cannot read as HDF5 ({reason})") from None
-    if not np.isfinite(rate) or rate <= 0.0:
-        raise LoadError(f"{path}: invalid sampling_rate {rate}")
-    stamps = np.arange(len(gyro), dtype=np.float64) / rate
-    try:
-        return Recording(
-            name=path.stem,
-            stamps=stamps,
-            gyro=gyro,
-            accel=accel,
-            reference=reference,
-            movement=movement,
-            kind="broad",
-            source=str(path),
-            rate_hz=rate,
-            gyro_variance=np.full(3, GYRO_VARIANCE),
-            accel_variance=np.full(3, ACCEL_VARIANCE),
-            mag=mag,
-        )
-    except ValueError as error:
-        raise LoadError(f"{path}: inconsistent datasets: {error}") from None

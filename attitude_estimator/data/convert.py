@@ -68,7 +68,7 @@ from attitude_estimator.data.loaders import (
     load_file,
     topic_options,
 )
-from attitude_estimator.data.progress import counting, progress_bar
+from attitude_estimator.data.progress import StepProgress, counting, progress_bar
 from attitude_estimator.data.recording import LoadError, Recording
 from attitude_estimator.data.ros_convention import (
     NANOSECONDS_PER_SECOND,
@@ -169,6 +169,130 @@ def _mag_messages(recording: Recording) -> tuple[np.ndarray, np.ndarray] | None:
     return stamps[finite], recording.mag[finite]
 
 
+@dataclasses.dataclass(frozen=True)
+class _Stream:
+    """One topic to write: its messages' stamps and how to build message ``i``.
+
+    Attributes:
+        topic, msgtype: where it goes and its ROS type.
+        stamps_ns: (M,) header stamp (= bag receive time) of each message, ns.
+        frame_id: the header's frame, ``None`` for a message without a header.
+        build: ``(i, header or None) → message i`` (a rosbags message object).
+    """
+
+    topic: str
+    msgtype: str
+    stamps_ns: np.ndarray
+    frame_id: str | None
+    build: Callable[[int, object], object]
+
+    def message(self, i: int, stamp_ns: int, types: dict) -> object:
+        """Message ``i``, its header (if it has one) stamped ``stamp_ns`` (ns)."""
+        header = None if self.frame_id is None else types["std_msgs/msg/Header"](
+            stamp=types["builtin_interfaces/msg/Time"](*nanoseconds_to_stamp(stamp_ns)),
+            frame_id=self.frame_id)
+        return self.build(i, header)
+
+
+def _streams(recording: Recording, types: dict) -> list[_Stream]:
+    """The topics of ``recording`` to write (module doc), in the order their connections are
+    added and messages of equal stamps are written: IMU, reference, movement, magnetometer
+    (those it has). ``types``: the type store's message classes by name."""
+    streams = (_imu_stream(recording, types), _reference_stream(recording, types),
+               _movement_stream(recording, types), _mag_stream(recording, types))
+    return [stream for stream in streams if stream is not None]
+
+
+def _imu_stream(recording: Recording, types: dict) -> _Stream:
+    """``/imu/data_raw``: rate (rad/s) and specific force (m/s²) with their diagonal noise
+    covariances, orientation unknown (``orientation_covariance[0] = -1``, REP-145)."""
+    Vector3, Quaternion = types["geometry_msgs/msg/Vector3"], types["geometry_msgs/msg/Quaternion"]
+    unknown = np.zeros(9)
+    unknown[0] = -1.0
+    gyro_cov = _covariance(recording.gyro_variance)
+    accel_cov = _covariance(recording.accel_variance)
+
+    def build(i: int, header: object) -> object:
+        return types[IMU_TYPE](
+            header=header,
+            orientation=Quaternion(0.0, 0.0, 0.0, 1.0),
+            orientation_covariance=unknown,
+            angular_velocity=Vector3(*recording.gyro[i]),
+            angular_velocity_covariance=gyro_cov,
+            linear_acceleration=Vector3(*recording.accel[i]),
+            linear_acceleration_covariance=accel_cov,
+        )
+
+    return _Stream(IMU_TOPIC, IMU_TYPE, recording.stamps_ns, recording.frame_id, build)
+
+
+def _reference_stream(recording: Recording, types: dict) -> _Stream | None:
+    """``/ground_truth/attitude``: the reference, sensor → ENU world, at the stamps of
+    :func:`_reference_messages`."""
+    reference = _reference_messages(recording)
+    if reference is None:
+        return None
+    stamps_ns, q = reference
+    Quaternion = types["geometry_msgs/msg/Quaternion"]
+
+    def build(i: int, header: object) -> object:
+        return types[REFERENCE_TYPE](header=header,
+                                     quaternion=Quaternion(*quaternion_to_ros(q[i])))
+
+    return _Stream(REFERENCE_TOPIC, REFERENCE_TYPE, stamps_ns, WORLD_FRAME, build)
+
+
+def _movement_stream(recording: Recording, types: dict) -> _Stream | None:
+    """``/ground_truth/movement``: one Bool (in a motion phase) per IMU sample."""
+    if recording.movement is None:
+        return None
+
+    def build(i: int, _: object) -> object:
+        return types[MOVEMENT_TYPE](data=bool(recording.movement[i]))
+
+    return _Stream(MOVEMENT_TOPIC, MOVEMENT_TYPE, recording.stamps_ns, None, build)
+
+
+def _mag_stream(recording: Recording, types: dict) -> _Stream | None:
+    """``/imu/mag``: the field, T, covariance unknown (zero) (:func:`_mag_messages`)."""
+    mag = _mag_messages(recording)
+    if mag is None:
+        return None
+    stamps_ns, field = mag
+    Vector3 = types["geometry_msgs/msg/Vector3"]
+
+    def build(i: int, header: object) -> object:
+        return types[MAG_TYPE](header=header, magnetic_field=Vector3(*field[i]),
+                               magnetic_field_covariance=np.zeros(9))
+
+    return _Stream(MAG_TOPIC, MAG_TYPE, stamps_ns, recording.frame_id, build)
+
+
+def _bag_order(streams: list[_Stream]) -> list[tuple[int, int, int]]:
+    """Every message as ``(stamp ns, stream index, message index)``, sorted: by stamp, equal
+    stamps in stream order."""
+    events = [(int(t), k, i) for k, stream in enumerate(streams)
+              for i, t in enumerate(stream.stamps_ns)]
+    events.sort()
+    return events
+
+
+def _open_writer(output: Path, kind: str) -> object:
+    """A rosbags ``Writer`` for a v9 MCAP bag at ``output`` (zstd chunk compression, as
+    rosbag2's ``zstd_fast`` preset) recording ``kind`` in its metadata; not opened yet.
+    Raises ConversionError: the bag cannot be created."""
+    from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    try:
+        writer = Writer(output, version=9, storage_plugin=StoragePlugin.MCAP)
+    except WriterError as error:
+        raise ConversionError(str(error)) from None
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    writer.set_custom_data(KIND_KEY, kind)
+    return writer
+
+
 def write_bag(recording: Recording, output: Path,
               progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
     """Write ``recording`` (with integer stamps) as a rosbag2 v9 MCAP bag (zstd chunk
@@ -179,72 +303,21 @@ def write_bag(recording: Recording, output: Path,
     Raises:
         ConversionError: the bag cannot be created.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-
     ts = typestore()
-    T = ts.types
-    try:
-        writer = Writer(output, version=9, storage_plugin=StoragePlugin.MCAP)
-    except WriterError as error:
-        raise ConversionError(str(error)) from None
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    writer.set_custom_data(KIND_KEY, recording.kind)
-    unknown = np.zeros(9)
-    unknown[0] = -1.0
-    gyro_cov = _covariance(recording.gyro_variance)
-    accel_cov = _covariance(recording.accel_variance)
-    reference = _reference_messages(recording)
-    topics = {0: (IMU_TOPIC, IMU_TYPE)}
-    events = [(int(t), 0, i) for i, t in enumerate(recording.stamps_ns)]
-    if reference is not None:
-        topics[1] = (REFERENCE_TOPIC, REFERENCE_TYPE)
-        events += [(int(t), 1, i) for i, t in enumerate(reference[0])]
-    if recording.movement is not None:
-        topics[2] = (MOVEMENT_TOPIC, MOVEMENT_TYPE)
-        events += [(int(t), 2, i) for i, t in enumerate(recording.stamps_ns)]
-    mag = _mag_messages(recording)
-    if mag is not None:
-        topics[3] = (MAG_TOPIC, MAG_TYPE)
-        events += [(int(t), 3, i) for i, t in enumerate(mag[0])]
-    events.sort()
-    counts = {topic: 0 for topic, _ in topics.values()}
-    Vector3, Quaternion = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    writer = _open_writer(output, recording.kind)
+    streams = _streams(recording, ts.types)
+    events = _bag_order(streams)
     with writer:
-        conn = {kind: writer.add_connection(topic, msgtype, typestore=ts,
-                                            offered_qos_profiles=[_qos(QOS_DEPTH)])
-                for kind, (topic, msgtype) in topics.items()}
-        reported = 0
-        for done, (t, kind, i) in enumerate(events, 1):
-            header = T["std_msgs/msg/Header"](
-                stamp=T["builtin_interfaces/msg/Time"](*nanoseconds_to_stamp(t)),
-                frame_id=recording.frame_id if kind in (0, 3) else WORLD_FRAME,
-            )
-            if kind == 0:
-                msg = T[IMU_TYPE](
-                    header=header,
-                    orientation=Quaternion(0.0, 0.0, 0.0, 1.0),
-                    orientation_covariance=unknown,
-                    angular_velocity=Vector3(*recording.gyro[i]),
-                    angular_velocity_covariance=gyro_cov,
-                    linear_acceleration=Vector3(*recording.accel[i]),
-                    linear_acceleration_covariance=accel_cov,
-                )
-            elif kind == 1:
-                msg = T[REFERENCE_TYPE](
-                    header=header, quaternion=Quaternion(*quaternion_to_ros(reference[1][i])))
-            elif kind == 2:
-                msg = T[MOVEMENT_TYPE](data=bool(recording.movement[i]))
-            else:
-                msg = T[MAG_TYPE](header=header, magnetic_field=Vector3(*mag[1][i]),
-                                  magnetic_field_covariance=np.zeros(9))
-            writer.write(conn[kind], t, ts.serialize_cdr(msg, msg.__msgtype__))
-            counts[topics[kind][0]] += 1
-            if progress is not None and (done - reported >= PROGRESS_STEP
-                                         or done == len(events)):
-                progress(done - reported, len(events))
-                reported = done
-    return counts
+        connections = [writer.add_connection(s.topic, s.msgtype, typestore=ts,
+                                             offered_qos_profiles=[_qos(QOS_DEPTH)])
+                       for s in streams]
+        counter = StepProgress(progress, len(events), PROGRESS_STEP)
+        for t, k, i in events:
+            msg = streams[k].message(i, t, ts.types)
+            writer.write(connections[k], t, ts.serialize_cdr(msg, msg.__msgtype__))
+            counter.advance()
+        counter.finish()
+    return {stream.topic: len(stream.stamps_ns) for stream in streams}
 
 
 def convert(input_path: str | Path, output: str | Path, start: float | None = None,

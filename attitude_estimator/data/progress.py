@@ -2,15 +2,19 @@
 
 ROS-free. Every long job (reading a bag, converting, replaying, evaluating) draws one bar
 with :func:`progress_bar`; on a pipe, a file or under a test nothing is written, so outputs
-stay machine-readable.
+stay machine-readable. The jobs themselves report through a ``(done since the last call,
+total) → None`` callback (:func:`counting` turns a bar into one), called every so many items
+by a :class:`StepProgress`; tqdm is imported only when a bar is made.
 """
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
-from tqdm import tqdm
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 
 def progress_bar(desc: str, total: int | None = None, unit: str = "msg",
@@ -24,6 +28,8 @@ def progress_bar(desc: str, total: int | None = None, unit: str = "msg",
         unit: what is counted (``"msg"``, ``"sample"``).
         shown: false gives a bar that never shows (a step that reports no progress).
     """
+    from tqdm import tqdm
+
     return tqdm(total=total, desc=desc, unit=unit, unit_scale=True, file=sys.stderr,
                 disable=None if shown else True, leave=True, dynamic_ncols=True)
 
@@ -38,3 +44,35 @@ def counting(bar: tqdm) -> Callable[[int, int], None]:
         bar.update(done)
 
     return advance
+
+
+class StepProgress:
+    """Reports items done to a ``progress(done since the last call, total)`` callback: every
+    ``step`` items (:meth:`advance` once an item), the rest at :meth:`finish`; nothing at all
+    when ``progress`` is ``None``.
+
+    Args:
+        progress: the callback, or ``None``.
+        total: items to do in all (passed on with every call).
+        step: items between two calls.
+    """
+
+    def __init__(self, progress: Callable[[int, int], None] | None, total: int,
+                 step: int) -> None:
+        self._progress, self._total, self._step = progress, total, step
+        self._pending = 0
+
+    def advance(self) -> None:
+        """One more item done."""
+        self._pending += 1
+        if self._progress is not None and self._pending >= self._step:
+            self._report()
+
+    def finish(self) -> None:
+        """Report the items not reported yet."""
+        if self._progress is not None and self._pending:
+            self._report()
+
+    def _report(self) -> None:
+        self._progress(self._pending, self._total)
+        self._pending = 0

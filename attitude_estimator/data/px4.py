@@ -34,7 +34,13 @@ from pathlib import Path
 import numpy as np
 
 from attitude_estimator.core import quaternion as quat
-from attitude_estimator.data.recording import LoadError, Recording, nominal_rate
+from attitude_estimator.data.recording import (
+    LoadError,
+    Recording,
+    nominal_rate,
+    one_line,
+    stamp_order,
+)
 from attitude_estimator.data.reference import interpolate_reference
 from attitude_estimator.data.ros_convention import nanoseconds_to_seconds
 
@@ -100,10 +106,9 @@ def topic_rows(ulog: object, name: str) -> dict[str, np.ndarray] | None:
     fields = set.intersection(*(set(d) for d in parts))
     rows = {f: np.concatenate([np.asarray(d[f]) for d in parts]) for f in fields}
     t = rows["timestamp"].astype(np.int64)
-    order = np.argsort(t, kind="stable")
-    t = t[order]
-    keep = np.r_[True, np.diff(t) > 0] & (t > 0)
-    return {f: v[order][keep] for f, v in rows.items()}
+    first = stamp_order(t)
+    first = first[t[first] > 0]
+    return {f: v[first] for f, v in rows.items()}
 
 
 def _vector(rows: dict[str, np.ndarray], names: tuple[str, ...], path: Path) -> np.ndarray:
@@ -125,13 +130,13 @@ def _reference(ulog: object) -> tuple[np.ndarray, np.ndarray] | None:
         t = np.where(sample_t > 0, sample_t, t)
     q = np.column_stack([att[f"q[{i}]"] for i in range(4)]).astype(np.float64)
     good = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0.5) & (t > 0)
-    order = np.argsort(t[good], kind="stable")
-    t, q = t[good][order], q[good][order]
-    keep = np.r_[True, np.diff(t) > 0] if len(t) else np.zeros(0, bool)
-    if not keep.any():
+    t, q = t[good], q[good]
+    first = stamp_order(t)
+    if len(first) == 0:
         return None
-    q_enu = quat.multiply(NED_TO_ENU, quat.multiply(quat.normalise(q[keep]), FLU_TO_FRD))
-    return t[keep] * NANOSECONDS_PER_MICROSECOND, q_enu
+    t, q = t[first], q[first]
+    q_enu = quat.multiply(NED_TO_ENU, quat.multiply(quat.normalise(q), FLU_TO_FRD))
+    return t * NANOSECONDS_PER_MICROSECOND, q_enu
 
 
 def _magnetometer(ulog: object, sensor: dict[str, np.ndarray]
@@ -149,13 +154,66 @@ def _magnetometer(ulog: object, sensor: dict[str, np.ndarray]
     else:
         return None
     field = np.column_stack([mag[n] for n in names]).astype(np.float64)
-    order = np.argsort(t, kind="stable")
-    t, field = t[order], field[order]
-    keep = np.r_[True, np.diff(t) > 0] & (t > 0) & np.all(np.isfinite(field), axis=1)
+    first = stamp_order(t)
+    t, field = t[first], field[first]
+    keep = (t > 0) & np.all(np.isfinite(field), axis=1)
     if not keep.any():
         return None
     return (t[keep] * NANOSECONDS_PER_MICROSECOND,
             field[keep] * FRD_TO_FLU_AXES * TESLA_PER_GAUSS)
+
+
+def _read_ulog(path: Path) -> tuple[object, bool, str]:
+    """(the parsed ``pyulog.ULog`` of :data:`TOPICS`, whether the file ends inside a message,
+    what pyulog printed while parsing). Raises LoadError: not a readable ULog."""
+    from pyulog import ULog
+
+    try:
+        with _CutDetector(path) as log_file, contextlib.redirect_stdout(io.StringIO()) as said:
+            ulog = ULog(log_file, TOPICS)  # pyulog prints its warnings: collected in `said`
+            cut = log_file.cut
+    except Exception as error:  # pyulog raises many types for a bad file
+        raise LoadError(f"{path}: not a readable PX4 ULog ({one_line(error)})") from None
+    return ulog, cut, said.getvalue()
+
+
+def _imu_samples(imu: dict[str, np.ndarray], path: Path
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stamps ns (N,), gyro rad/s (N, 3), specific force m/s² (N, 3)), body FLU, of the
+    valid ``sensor_combined`` rows: finite, with an accelerometer sample. Raises LoadError:
+    none is valid."""
+    gyro = _vector(imu, ("gyro_rad", "gyro_rad_s"), path) * FRD_TO_FLU_AXES
+    accel = _vector(imu, ("accelerometer_m_s2",), path) * FRD_TO_FLU_AXES
+    ok = np.all(np.isfinite(gyro), axis=1) & np.all(np.isfinite(accel), axis=1)
+    if "accelerometer_timestamp_relative" in imu:
+        ok &= imu["accelerometer_timestamp_relative"] != RELATIVE_TIMESTAMP_INVALID
+    if not ok.any():
+        raise LoadError(f"{path}: sensor_combined has no valid sample")
+    stamps_ns = imu["timestamp"][ok].astype(np.int64) * NANOSECONDS_PER_MICROSECOND
+    return stamps_ns, gyro[ok], accel[ok]
+
+
+def _noise_variances(ulog: object) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis (gyro (rad/s)², accelerometer (m/s²)²) noise variances: ``EKF2_GYR_NOISE²``
+    and ``EKF2_ACC_NOISE²`` of the log's parameters, PX4's defaults where absent."""
+    params = ulog.initial_parameters
+    gyro_noise = float(params.get("EKF2_GYR_NOISE", GYRO_NOISE))
+    accel_noise = float(params.get("EKF2_ACC_NOISE", ACCEL_NOISE))
+    return np.full(3, gyro_noise**2), np.full(3, accel_noise**2)
+
+
+def _warnings(path: Path, cut: bool, corrupt: bool, said: str, stamps_ns: np.ndarray
+              ) -> tuple[str, ...]:
+    """The loader's one-line warnings: a cut-off or corrupt log and how much of it was read
+    (``stamps_ns`` of the IMU samples read, ns), else what pyulog printed, if anything."""
+    if cut or corrupt:
+        span = (stamps_ns[-1] - stamps_ns[0]) * 1e-9
+        what = "ends inside a message (truncated)" if cut else "is corrupt"
+        return (f"{path}: the log {what}: read {len(stamps_ns)} IMU samples "
+                f"({span:.1f} s) up to where it could be parsed",)
+    if said.strip():
+        return (f"{path}: pyulog: {' '.join(said.split())}",)
+    return ()
 
 
 def load_px4(path: str | Path) -> Recording:
@@ -165,49 +223,24 @@ def load_px4(path: str | Path) -> Recording:
     Raises:
         LoadError: not a readable ULog, no (valid) ``sensor_combined`` sample.
     """
-    from pyulog import ULog
-
     path = Path(path)
-    try:
-        with _CutDetector(path) as log_file, contextlib.redirect_stdout(io.StringIO()) as said:
-            ulog = ULog(log_file, TOPICS)  # pyulog prints its warnings: collected in `said`
-            cut = log_file.cut
-    except Exception as error:  # pyulog raises many types for a bad file
-        reason = " ".join(str(error).split()) or type(error).__name__
-        raise LoadError(f"{path}: not a readable PX4 ULog ({reason})") from None
+    ulog, cut, said = _read_ulog(path)
     imu = topic_rows(ulog, "sensor_combined")
     if imu is None or len(imu["timestamp"]) == 0:
         where = " before its first one (truncated)" if cut or ulog.file_corruption else ""
         raise LoadError(f"{path}: log has no sensor_combined samples{where}")
-    gyro = _vector(imu, ("gyro_rad", "gyro_rad_s"), path) * FRD_TO_FLU_AXES
-    accel = _vector(imu, ("accelerometer_m_s2",), path) * FRD_TO_FLU_AXES
-    ok = np.all(np.isfinite(gyro), axis=1) & np.all(np.isfinite(accel), axis=1)
-    if "accelerometer_timestamp_relative" in imu:
-        ok &= imu["accelerometer_timestamp_relative"] != RELATIVE_TIMESTAMP_INVALID
-    if not ok.any():
-        raise LoadError(f"{path}: sensor_combined has no valid sample")
-    stamps_ns = imu["timestamp"][ok].astype(np.int64) * NANOSECONDS_PER_MICROSECOND
+    stamps_ns, gyro, accel = _imu_samples(imu, path)
     stamps = np.asarray(nanoseconds_to_seconds(stamps_ns), dtype=np.float64)
-    params = ulog.initial_parameters
-    gyro_noise = float(params.get("EKF2_GYR_NOISE", GYRO_NOISE))
-    accel_noise = float(params.get("EKF2_ACC_NOISE", ACCEL_NOISE))
+    gyro_variance, accel_variance = _noise_variances(ulog)
     reference = _reference(ulog)
     ref_ns, ref_q = reference if reference is not None else (None, None)
     magnetometer = _magnetometer(ulog, imu)
     mag_ns, mag = magnetometer if magnetometer is not None else (None, None)
-    warnings = []
-    if cut or ulog.file_corruption:
-        span = (stamps_ns[-1] - stamps_ns[0]) * 1e-9
-        what = "ends inside a message (truncated)" if cut else "is corrupt"
-        warnings.append(f"{path}: the log {what}: read {len(stamps_ns)} IMU samples "
-                        f"({span:.1f} s) up to where it could be parsed")
-    elif said.getvalue().strip():
-        warnings.append(f"{path}: pyulog: {' '.join(said.getvalue().split())}")
     return Recording(
         name=path.stem,
         stamps=stamps,
-        gyro=gyro[ok],
-        accel=accel[ok],
+        gyro=gyro,
+        accel=accel,
         reference=None if reference is None else interpolate_reference(stamps_ns, ref_ns, ref_q),
         kind="imu" if reference is None else "px4",
         source=str(path),
@@ -215,10 +248,10 @@ def load_px4(path: str | Path) -> Recording:
         stamps_ns=stamps_ns,
         reference_stamps_ns=ref_ns,
         reference_samples=ref_q,
-        gyro_variance=np.full(3, gyro_noise**2),
-        accel_variance=np.full(3, accel_noise**2),
+        gyro_variance=gyro_variance,
+        accel_variance=accel_variance,
         mag=mag,
         mag_stamps_ns=mag_ns,
         reference_name="" if reference is None else "vehicle_attitude (PX4 EKF2)",
-        warnings=tuple(warnings),
+        warnings=_warnings(path, cut, ulog.file_corruption, said, stamps_ns),
     )

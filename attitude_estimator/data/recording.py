@@ -193,3 +193,18 @@ def nominal_rate(stamps: np.ndarray) -> float:
     dt = np.diff(stamps)
     dt = dt[dt > 0]
     return float(1.0 / np.median(dt)) if len(dt) else 0.0
+
+
+def stamp_order(stamps: np.ndarray) -> np.ndarray:
+    """Indices that put ``stamps`` (any unit) in increasing order, the first of equal stamps
+    kept (a stable sort): ``stamps[stamp_order(stamps)]`` is strictly increasing."""
+    order = np.argsort(stamps, kind="stable")
+    if len(order) == 0:
+        return order
+    return order[np.r_[True, np.diff(stamps[order]) > 0]]
+
+
+def one_line(error: BaseException) -> str:
+    """An exception as one line of text: its message with white space folded, else the name
+    of its type (for the one-line :class:`LoadError` messages)."""
+    return " ".join(str(error).split()) or type(error).__name__

@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 
 from attitude_estimator.core import quaternion as quat
-from attitude_estimator.data.recording import Recording
+from attitude_estimator.data.recording import Recording, stamp_order
 
 MAX_REFERENCE_GAP = 1.0  # s: no interpolation across longer reference dropouts
 
@@ -56,10 +56,8 @@ def interpolate_reference(
     ref_ns, ref_q = ref_ns[ok], ref_q[ok]
     if len(ref_ns) == 0:
         return out
-    order = np.argsort(ref_ns, kind="stable")
-    ref_ns, ref_q = ref_ns[order], quat.normalise(ref_q[order])
-    keep = np.r_[True, np.diff(ref_ns) > 0]
-    ref_ns, ref_q = ref_ns[keep], ref_q[keep]
+    first = stamp_order(ref_ns)
+    ref_ns, ref_q = ref_ns[first], quat.normalise(ref_q[first])
     if len(ref_ns) == 1:
         out[stamps_ns == ref_ns[0]] = ref_q[0]
         return out
