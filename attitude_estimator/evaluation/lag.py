@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from attitude_estimator.core import quaternion as quat
-from attitude_estimator.data.recording import Recording
+from attitude_estimator.data.recording import Recording, stamp_order
 
 MAX_LAG = 0.25  # s searched either way
 COARSE_STEP = 2e-3  # s
@@ -67,10 +67,9 @@ def _reference_samples(recording: Recording, t0: int) -> tuple[np.ndarray, np.nd
         t, q = _imu_times(recording, t0), recording.reference
     ok = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
     t, q = t[ok], q[ok]
-    order = np.argsort(t, kind="stable")
-    t, q = t[order], q[order]
-    keep = np.r_[True, np.diff(t) > 0] if len(t) else np.zeros(0, bool)
-    return t[keep], quat.normalise(q[keep]) if keep.any() else q[keep]
+    first = stamp_order(t)
+    t, q = t[first], q[first]
+    return t, quat.normalise(q) if len(t) else q
 
 
 def _imu_times(recording: Recording, t0: int) -> np.ndarray:
@@ -120,12 +119,32 @@ def measure_lag(recording: Recording, gyro_sampling: str = "instantaneous",
     if recording.reference is None or len(recording) < 3:
         return None
     t0 = int(recording.stamps_ns[0]) if recording.stamps_ns is not None else 0
-    t_imu = _imu_times(recording, t0)
-    good = np.all(np.isfinite(recording.gyro), axis=1) & np.r_[True, np.diff(t_imu) > 0]
-    t_imu, gyro = t_imu[good], recording.gyro[good]
+    t_imu, gyro = _gyro_samples(recording, t0)
     t_ref, q_ref = _reference_samples(recording, t0)
     if len(t_ref) < 3 or len(t_imu) < 3:
         return None
+    i, j = _intervals(t_ref, t_imu, max_lag)
+    if len(i) < 3:
+        return None
+    rates = _RateCorrelation(t_ref[i], q_ref[i], t_ref[j], q_ref[j], t_imu,
+                             gyro_integral(t_imu, gyro, gyro_sampling))
+    return _best_lag(rates, max_lag)
+
+
+def _gyro_samples(recording: Recording, t0: int) -> tuple[np.ndarray, np.ndarray]:
+    """(times s since ``t0`` ns (N,), rates rad/s (N, 3)) of the finite gyro samples whose
+    stamps increase."""
+    t_imu = _imu_times(recording, t0)
+    good = np.all(np.isfinite(recording.gyro), axis=1) & np.r_[True, np.diff(t_imu) > 0]
+    return t_imu[good], recording.gyro[good]
+
+
+def _intervals(t_ref: np.ndarray, t_imu: np.ndarray, max_lag: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``(i, j)`` into the reference times ``t_ref`` (s) of the intervals that
+    enter the correlation: ``j = i + stride`` at least :data:`MIN_INTERVAL` apart, no
+    reference gap (at most 3 strides' nominal span), inside the IMU's times ``t_imu`` (s) by
+    ``max_lag`` either way and without an IMU dropout (at least half its samples there)."""
     period = float(np.median(np.diff(t_ref)))
     stride = max(1, round(MIN_INTERVAL / period))
     i, j = np.arange(len(t_ref) - stride), np.arange(stride, len(t_ref))
@@ -133,31 +152,48 @@ def measure_lag(recording: Recording, gyro_sampling: str = "instantaneous",
     imu_period = float(np.median(np.diff(t_imu)))
     inside = ((t_ref[i] - max_lag > t_imu[0]) & (t_ref[j] + max_lag < t_imu[-1])
               & (span <= 3.0 * stride * period))
-    # the IMU must cover the interval without a dropout (at least half its samples there)
     count = np.searchsorted(t_imu, t_ref[j]) - np.searchsorted(t_imu, t_ref[i])
     inside &= count >= 0.5 * span / imu_period
-    i, j, span = i[inside], j[inside], span[inside]
-    if len(i) < 3:
-        return None
-    delta = quat.multiply(quat.conjugate(q_ref[i]), q_ref[j])
-    rate = quat.to_rotation_vector(delta) / span[:, None]
-    integral = gyro_integral(t_imu, gyro, gyro_sampling)
+    return i[inside], j[inside]
 
-    def score(tau: float, use: slice | np.ndarray = slice(None)) -> float:
-        start = np.column_stack([np.interp(t_ref[i[use]] - tau, t_imu, integral[:, a])
-                                 for a in range(3)])
-        stop = np.column_stack([np.interp(t_ref[j[use]] - tau, t_imu, integral[:, a])
-                                for a in range(3)])
-        return _correlation(rate[use], (stop - start) / span[use, None])
 
-    few = np.linspace(0, len(i) - 1, min(len(i), COARSE_INTERVALS)).astype(int)
+class _RateCorrelation:
+    """The reference's mean body rate over each interval ``[t_start, t_stop]`` (s) from its
+    quaternions at both ends, correlated with the gyro's mean rate over the same intervals
+    shifted by a candidate lag (module doc), from the gyro's integral at ``t_imu`` (s)."""
+
+    def __init__(self, t_start: np.ndarray, q_start: np.ndarray, t_stop: np.ndarray,
+                 q_stop: np.ndarray, t_imu: np.ndarray, integral: np.ndarray) -> None:
+        self.t_start, self.t_stop = t_start, t_stop
+        self.span = t_stop - t_start
+        delta = quat.multiply(quat.conjugate(q_start), q_stop)
+        self.rate = quat.to_rotation_vector(delta) / self.span[:, None]
+        self.t_imu, self.integral = t_imu, integral
+
+    def __len__(self) -> int:
+        return len(self.span)
+
+    def score(self, tau: float, use: slice | np.ndarray = slice(None)) -> float:
+        """Normalised correlation at lag ``tau`` (s) over the intervals ``use``."""
+        start = np.column_stack([np.interp(self.t_start[use] - tau, self.t_imu,
+                                           self.integral[:, a]) for a in range(3)])
+        stop = np.column_stack([np.interp(self.t_stop[use] - tau, self.t_imu,
+                                          self.integral[:, a]) for a in range(3)])
+        return _correlation(self.rate[use], (stop - start) / self.span[use, None])
+
+
+def _best_lag(rates: _RateCorrelation, max_lag: float) -> Lag:
+    """The lag of highest correlation: a coarse grid over ±``max_lag`` (s) on at most
+    :data:`COARSE_INTERVALS` intervals, a fine grid around its best on all of them, the
+    vertex of a parabola through the best fine point and its neighbours."""
+    few = np.linspace(0, len(rates) - 1, min(len(rates), COARSE_INTERVALS)).astype(int)
     coarse = np.arange(-max_lag, max_lag + COARSE_STEP / 2, COARSE_STEP)
-    best = coarse[int(np.argmax([score(tau, few) for tau in coarse]))]
+    best = coarse[int(np.argmax([rates.score(tau, few) for tau in coarse]))]
     fine = best + np.arange(-COARSE_STEP, COARSE_STEP + FINE_STEP / 2, FINE_STEP)
-    values = np.array([score(tau) for tau in fine])
+    values = np.array([rates.score(tau) for tau in fine])
     k = int(np.clip(np.argmax(values), 1, len(fine) - 2))
     y0, y1, y2 = values[k - 1:k + 2]
     curvature = y0 - 2.0 * y1 + y2
     offset = 0.5 * (y0 - y2) / curvature if curvature < 0 else 0.0
     lag = float(fine[k] + np.clip(offset, -1.0, 1.0) * FINE_STEP)
-    return Lag(seconds=lag, correlation=float(values.max()), intervals=len(i))
+    return Lag(seconds=lag, correlation=float(values.max()), intervals=len(rates))

@@ -82,8 +82,31 @@ def fit_hard_iron(mag: np.ndarray) -> HardIronFit:
                        float(np.sqrt(np.mean((distance - field) ** 2))), coverage, len(m))
 
 
-def main(argv: list[str] | None = None) -> int:
-    """CLI: prints the offset as node parameters; exit 1 with one line on failure."""
+def check_plausible(fit: HardIronFit) -> None:
+    """Refuse a fit that cannot be trusted (module doc): a field strength that is not the
+    Earth's (:data:`EARTH_FIELD`), readings that scatter around the sphere by more than
+    :data:`MAX_RESIDUAL` of the field, or too few orientations (:data:`MIN_COVERAGE`).
+
+    Raises:
+        ValueError: one line saying why and what to do.
+    """
+    if not EARTH_FIELD[0] <= fit.field <= EARTH_FIELD[1]:
+        raise ValueError(
+            f"the fitted field, {fit.field * 1e6:.1f} µT, is not the Earth's (22–67 µT): "
+            "the samples cover too few orientations, or a magnet is near the sensor")
+    if fit.residual > MAX_RESIDUAL * fit.field:
+        raise ValueError(
+            f"the readings scatter by {fit.residual * 1e6:.1f} µT RMS around the sphere: "
+            "the field was disturbed during the recording, record again away from steel "
+            "and with the motors off")
+    if fit.coverage < MIN_COVERAGE:
+        raise ValueError(
+            f"the samples cover too few orientations (spread {fit.coverage:.2f} < "
+            f"{MIN_COVERAGE}): turn the sensor about all three axes and record again")
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The command-line parser (module doc)."""
     parser = argparse.ArgumentParser(
         prog="python -m attitude_estimator.evaluation.mag_calibration",
         description="Fit the magnetometer's hard-iron offset (mag_bias_x/y/z) to a recording "
@@ -96,7 +119,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="bags: the sensor_msgs/MagneticField topic (default /imu/mag)")
     parser.add_argument("--yaml", action="store_true",
                         help="print a params-file snippet instead of -p arguments")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: prints the offset as node parameters; exit 1 with one line on failure."""
+    args = _parser().parse_args(argv)
     try:
         from attitude_estimator.data.loaders import LoadOptions
 
@@ -104,19 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         if recording.mag is None:
             raise LoadError(f"{args.path}: no magnetometer samples")
         fit = fit_hard_iron(recording.mag)
-        if not EARTH_FIELD[0] <= fit.field <= EARTH_FIELD[1]:
-            raise ValueError(
-                f"the fitted field, {fit.field * 1e6:.1f} µT, is not the Earth's (22–67 µT): "
-                "the samples cover too few orientations, or a magnet is near the sensor")
-        if fit.residual > MAX_RESIDUAL * fit.field:
-            raise ValueError(
-                f"the readings scatter by {fit.residual * 1e6:.1f} µT RMS around the sphere: "
-                "the field was disturbed during the recording, record again away from steel "
-                "and with the motors off")
-        if fit.coverage < MIN_COVERAGE:
-            raise ValueError(
-                f"the samples cover too few orientations (spread {fit.coverage:.2f} < "
-                f"{MIN_COVERAGE}): turn the sensor about all three axes and record again")
+        check_plausible(fit)
     except (LoadError, ValueError) as error:
         print(f"mag_calibration: error: {error}", file=sys.stderr)
         return 1

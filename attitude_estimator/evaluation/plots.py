@@ -123,24 +123,39 @@ def plot_trial_errors(
     colours = {label: COLOURS[k % len(COLOURS)] for k, label in enumerate(errors_deg)}
     for ax, (what, errors, rmse) in zip(axes[:, 0], panels, strict=True):
         shade_motion(ax, times, movement)
-        for k, (label, error) in enumerate(errors.items()):
-            ax.plot(
-                times, np.maximum(moving_rms(error, window), ERROR_FLOOR_DEG),
-                color=colours.get(label, COLOURS[k % len(COLOURS)]),
-                linewidth=1.4 if k == 0 else 0.8, alpha=1.0 if k == 0 else 0.8,
-                zorder=3 - k * 0.1, label=f"{label}: RMSE {rmse.get(label, float('nan')):.2f}°",
-            )
-        ax.set_yscale("log")
-        _readable_log_axis(ax.yaxis)
-        ax.set_ylabel(f"{what} error vs {reference_label}\n(°{smoothing}, log scale)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(loc="upper left", fontsize=9, framealpha=0.9)
+        _error_lines(ax, times, errors, rmse, colours, window,
+                     f"{what} error vs {reference_label}\n(°{smoothing}, log scale)")
     ax = axes[-1, 0]
     ax.set_xlim(times[0], times[-1])
     ax.set_xlabel("time (s)")
     axes[0, 0].set_title(title)
+    return _save(plt, fig, path, dpi=110)
+
+
+def _error_lines(ax: object, times: np.ndarray, errors_deg: dict[str, np.ndarray],
+                 rmse_deg: dict[str, float], colours: dict[str, str], window: int,
+                 ylabel: str) -> None:
+    """One panel of :func:`plot_trial_errors`: per estimator its error's moving RMS over
+    ``window`` samples (degrees, at least :data:`ERROR_FLOOR_DEG`) on a log axis, the first
+    drawn boldest, its RMSE in the legend."""
+    for k, (label, error) in enumerate(errors_deg.items()):
+        ax.plot(
+            times, np.maximum(moving_rms(error, window), ERROR_FLOOR_DEG),
+            color=colours.get(label, COLOURS[k % len(COLOURS)]),
+            linewidth=1.4 if k == 0 else 0.8, alpha=1.0 if k == 0 else 0.8,
+            zorder=3 - k * 0.1, label=f"{label}: RMSE {rmse_deg.get(label, float('nan')):.2f}°",
+        )
+    ax.set_yscale("log")
+    _readable_log_axis(ax.yaxis)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=9, framealpha=0.9)
+
+
+def _save(plt: object, fig: object, path: str | Path, dpi: int) -> Path:
+    """Write ``fig`` as the PNG ``path`` at ``dpi`` and close it; returns the path."""
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
 
@@ -186,10 +201,7 @@ def plot_summary(path: str | Path, table: dict[str, dict[str, float]]) -> Path:
     ax.set_title("Inclination error per trial")
     ax.grid(True, axis="x", which="both", alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, dpi=110)
 
 
 def plot_capture(path: str | Path, recording: Recording, estimate: np.ndarray,
@@ -222,32 +234,47 @@ def plot_capture(path: str | Path, recording: Recording, estimate: np.ndarray,
                              height_ratios=[1.3] * len(errors) + [1] * len(angles))
     for ax, (what, function) in zip(axes, errors, strict=False):
         error = np.degrees(function(estimate, recording.reference))
-        mask = metrics.score_mask(recording)
-        shade_motion(ax, t, recording.movement)
-        ax.plot(t, error, color="tab:blue", alpha=0.3, linewidth=0.6, label="per sample")
-        ax.plot(t, moving_rms(error, _window(t, smoothing_s)), color="tab:blue",
-                linewidth=1.4, label=f"{smoothing_s:g} s moving RMS; RMSE over "
-                f"{'motion phases' if recording.movement is not None else 'all samples'} "
-                f"{metrics.rms(error, mask):.2f}°")
-        ax.set_ylabel(f"{what} error\nvs {reference_label} (°)")
-        ax.set_ylim(bottom=0.0)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
-    ok = np.all(np.isfinite(estimate), axis=1)
+        _capture_error(ax, t, error, recording, smoothing_s,
+                       f"{what} error\nvs {reference_label} (°)")
     for ax, k, name in zip(axes[len(errors):], range(len(angles)), angles, strict=True):
-        shade_motion(ax, t, recording.movement)
-        ax.plot(t[ok], np.degrees(quat.to_euler(estimate[ok])[k]), label=label)
-        if has_reference:
-            ref_ok = np.all(np.isfinite(recording.reference), axis=1)
-            ax.plot(t[ref_ok], np.degrees(quat.to_euler(recording.reference[ref_ok])[k]),
-                    "--", label=reference_label)
-        ax.set_ylabel(f"{name} (°)")
-        ax.grid(True, alpha=0.3)
+        _capture_angle(ax, t, k, estimate, recording, label, reference_label, f"{name} (°)")
     axes[len(errors)].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
     axes[-1].set_xlim(t[0], t[-1])
     axes[0].set_title(f"{recording.name}: {label}")
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, dpi=100)
+
+
+def _capture_error(ax: object, t: np.ndarray, error_deg: np.ndarray, recording: Recording,
+                   smoothing_s: float, ylabel: str) -> None:
+    """An error panel of :func:`plot_capture`: the (N,) error (degrees) per sample and as a
+    ``smoothing_s`` moving RMS, the RMSE over the scored samples in the legend, motion
+    phases shaded; ``t`` (N,) s."""
+    mask = metrics.score_mask(recording)
+    shade_motion(ax, t, recording.movement)
+    ax.plot(t, error_deg, color="tab:blue", alpha=0.3, linewidth=0.6, label="per sample")
+    ax.plot(t, moving_rms(error_deg, _window(t, smoothing_s)), color="tab:blue",
+            linewidth=1.4, label=f"{smoothing_s:g} s moving RMS; RMSE over "
+            f"{'motion phases' if recording.movement is not None else 'all samples'} "
+            f"{metrics.rms(error_deg, mask):.2f}°")
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+
+
+def _capture_angle(ax: object, t: np.ndarray, k: int, estimate: np.ndarray,
+                   recording: Recording, label: str, reference_label: str, ylabel: str
+                   ) -> None:
+    """An angle panel of :func:`plot_capture`: ZYX Euler angle ``k`` (0 roll, 1 pitch,
+    2 yaw; degrees) of the (N, 4) estimate and of the reference where finite, over ``t``
+    (N,) s, motion phases shaded."""
+    shade_motion(ax, t, recording.movement)
+    ok = np.all(np.isfinite(estimate), axis=1)
+    ax.plot(t[ok], np.degrees(quat.to_euler(estimate[ok])[k]), label=label)
+    if recording.reference is not None:
+        ref_ok = np.all(np.isfinite(recording.reference), axis=1)
+        ax.plot(t[ref_ok], np.degrees(quat.to_euler(recording.reference[ref_ok])[k]),
+                "--", label=reference_label)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)

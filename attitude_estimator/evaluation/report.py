@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -92,58 +93,67 @@ def _nine_d_values(results: list[TrialResult], label: str, key: str) -> list[flo
             for r in results]
 
 
-def format_table(results: list[TrialResult], peers: list[str], throughput: float,
-                 settings: Settings | None = None) -> str:
-    """The text table printed to stdout (degrees; see module doc)."""
-    settings = settings or Settings(peers=tuple(peers))
-    estimates = any(r.recording.reference_is_estimate for r in results)
-    nine = nine_d_labels(results, peers)
-    columns = [(key, label) for key in NINE_D for label in nine]
-    name_width = max([len("trial"), len("mean"), *(len(r.recording.name) for r in results)])
-    head = f"{'trial':<{name_width}}  {'samples':>8}  {OURS:>9}" + "".join(
-        f"  {p:>9}" for p in peers)
-    head += "".join(f"  {NINE_D[key] + ' ' + label:>9}"
-                    for key, label in columns)
+@dataclasses.dataclass(frozen=True)
+class _Column:
+    """One score column of the table: heading, width (characters) and the value of a
+    recording (degrees; ``None``: none). Its mean row is the mean of the finite values."""
+
+    heading: str
+    width: int
+    value: Callable[[TrialResult], float | None]
+
+
+def _score_columns(peers: list[str], nine: list[str], estimates: bool) -> list[_Column]:
+    """The table's score columns in order: our inclination RMSE, each peer's, the 9D scores
+    of the filters ``nine`` (:data:`NINE_D`), with ``estimates`` our roll / pitch
+    differences."""
+    columns = [_Column(OURS, 9, lambda r: r.scores.inclination_rmse_deg if r.scores else None)]
+    columns += [_Column(p, 9, lambda r, p=p: r.peer_scores[p].inclination_rmse_deg
+                        if p in r.peer_scores else None) for p in peers]
+    columns += [_Column(f"{NINE_D[key]} {label}", 9,
+                        lambda r, key=key, label=label: getattr(_scores_of(r, label), key, None))
+                for key in NINE_D for label in nine]
     if estimates:
-        head += f"  {'roll':>9}  {'pitch':>9}  {'roll+pitch':>10}"
-    head += f"  {LAG:>9}"
+        columns += [_Column(heading, width, lambda r, key=key: getattr(r.scores, key, None))
+                    for heading, key, width in (("roll", "roll_rms_deg", 9),
+                                                ("pitch", "pitch_rms_deg", 9),
+                                                ("roll+pitch", "roll_pitch_rms_deg", 10))]
+    return columns
+
+
+def _title(estimates: bool, nine: bool, decimate: int) -> str:
+    """The table's first line: what its columns are."""
     title = "inclination RMSE over motion phases (deg)"
     if estimates:
         title += "; estimate references (PX4 EKF2, Imu): RMS roll/pitch difference (deg), ours"
     if nine:
         title += ("; hdg / tot: BROAD heading / total RMSE (deg), 9D: recordings whose "
                   "magnetometer was used")
-    if settings.decimate > 1:
-        title += f"; every {settings.decimate}th IMU sample"
-    lines = [title, head, "-" * len(head)]
+    if decimate > 1:
+        title += f"; every {decimate}th IMU sample"
+    return title
+
+
+def format_table(results: list[TrialResult], peers: list[str], throughput: float,
+                 settings: Settings | None = None) -> str:
+    """The text table printed to stdout (degrees; see module doc)."""
+    settings = settings or Settings(peers=tuple(peers))
+    estimates = any(r.recording.reference_is_estimate for r in results)
+    nine = nine_d_labels(results, peers)
+    columns = _score_columns(peers, nine, estimates)
+    name_width = max([len("trial"), len("mean"), *(len(r.recording.name) for r in results)])
+    head = (f"{'trial':<{name_width}}  {'samples':>8}"
+            + "".join(f"  {c.heading:>{c.width}}" for c in columns) + f"  {LAG:>9}")
+    lines = [_title(estimates, bool(nine), settings.decimate), head, "-" * len(head)]
     for r in results:
-        s = r.scores
-        line = f"{r.recording.name:<{name_width}}  {len(r.recording):>8}  " + _fmt(
-            s.inclination_rmse_deg if s else None)
-        line += "".join("  " + _fmt(r.peer_scores[p].inclination_rmse_deg
-                                    if p in r.peer_scores else None) for p in peers)
-        line += "".join("  " + _fmt(getattr(_scores_of(r, label), key, None))
-                        for key, label in columns)
-        if estimates:
-            line += "  " + _fmt(s.roll_rms_deg if s else None) + "  " + _fmt(
-                s.pitch_rms_deg if s else None) + "  " + _fmt(
-                s.roll_pitch_rms_deg if s else None, 10)
-        lines.append(line + "  " + _lag_cell(r))
+        lines.append(f"{r.recording.name:<{name_width}}  {len(r.recording):>8}"
+                     + "".join("  " + _fmt(c.value(r), c.width) for c in columns)
+                     + "  " + _lag_cell(r))
     lines.append("-" * len(head))
     total = sum(len(r.recording) for r in results)
-    mean = f"{'mean':<{name_width}}  {total:>8}  " + _fmt(
-        finite_mean([r.scores.inclination_rmse_deg for r in results if r.scores]))
-    mean += "".join("  " + _fmt(finite_mean(
-        [r.peer_scores[p].inclination_rmse_deg for r in results if p in r.peer_scores]))
-        for p in peers)
-    mean += "".join("  " + _fmt(finite_mean(_nine_d_values(results, label, key)))
-                    for key, label in columns)
-    if estimates:
-        rows = [r.scores for r in results if r.scores and r.recording.reference_is_estimate]
-        mean += "".join("  " + _fmt(finite_mean([getattr(s, k) for s in rows]), w)
-                        for k, w in (("roll_rms_deg", 9), ("pitch_rms_deg", 9),
-                                     ("roll_pitch_rms_deg", 10)))
-    lines.append(mean)
+    lines.append(f"{'mean':<{name_width}}  {total:>8}"
+                 + "".join("  " + _fmt(finite_mean([c.value(r) for r in results]), c.width)
+                           for c in columns))
     lines.append(f"estimator throughput: {throughput:,.0f} samples/s ({total} samples)")
     lines += _lag_lines(results, settings)
     if peers:
@@ -161,29 +171,31 @@ def _json_scores(scores: metrics.TrialMetrics) -> dict:
             for k, v in scores.as_dict().items()}
 
 
+def _trial_entry(r: TrialResult, peers: list[str]) -> dict:
+    """One recording's entry under ``"trials"`` of the ``--json`` document."""
+    entry: dict = {"inclination_rmse_deg": None, "samples": len(r.recording)}
+    if r.scores:
+        entry.update(_json_scores(r.scores))
+    entry["kind"] = r.recording.kind
+    entry["source"] = r.recording.source
+    entry["reference"] = r.recording.reference_name
+    entry["reference_lag_ms"] = _json_number(r.lag.seconds * 1e3) if r.lag else None
+    entry["reference_lag_correlation"] = _json_number(r.lag.correlation) if r.lag else None
+    entry["reference_lag_removed_ms"] = r.lag_removed * 1e3
+    entry["mag_used"] = r.mag_used
+    if peers:
+        entry["peers"] = {p: _json_scores(r.peer_scores[p]) for p in peers
+                          if p in r.peer_scores}
+    return entry
+
+
 def results_json(results: list[TrialResult], peers: list[str], parameters: object,
                  throughput: float, settings: Settings | None = None) -> dict:
     """The ``--json`` document (NaN written as null)."""
     settings = settings or Settings(peers=tuple(peers))
-    trials: dict[str, dict] = {}
-    for r in results:
-        entry: dict = {"inclination_rmse_deg": None, "samples": len(r.recording)}
-        if r.scores:
-            entry.update(_json_scores(r.scores))
-        entry["kind"] = r.recording.kind
-        entry["source"] = r.recording.source
-        entry["reference"] = r.recording.reference_name
-        entry["reference_lag_ms"] = _json_number(r.lag.seconds * 1e3) if r.lag else None
-        entry["reference_lag_correlation"] = _json_number(r.lag.correlation) if r.lag else None
-        entry["reference_lag_removed_ms"] = r.lag_removed * 1e3
-        entry["mag_used"] = r.mag_used
-        if peers:
-            entry["peers"] = {p: _json_scores(r.peer_scores[p]) for p in peers
-                              if p in r.peer_scores}
-        trials[r.recording.name] = entry
     scored = [r for r in results if r.scores]
     document = {
-        "trials": trials,
+        "trials": {r.recording.name: _trial_entry(r, peers) for r in results},
         "mean_inclination_rmse_deg": _json_number(
             finite_mean([r.scores.inclination_rmse_deg for r in scored])),
     }
