@@ -4,14 +4,13 @@ and its errors."""
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.cli import run_main
+from helpers.paths import DATASETS
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -21,6 +20,7 @@ from attitude_estimator.data.bags import BagError, iter_raw, load_bag
 from attitude_estimator.data.loaders import load
 from attitude_estimator.data.recording import LoadError
 from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
+from attitude_estimator.evaluation import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 BAGS = ROOT / "bags"
@@ -220,8 +220,6 @@ def test_evaluate_cli_on_truncated_bag_exits_cleanly(tmp_path: Path) -> None:
     shutil.copytree(BAGS / "px4_sample_log_small", bag)
     mcap = next(bag.glob("*.mcap"))
     mcap.write_bytes(mcap.read_bytes()[:5000])
-    result = subprocess.run(
-        [sys.executable, "-m", "attitude_estimator.evaluation.evaluate", str(bag)],
-        capture_output=True, text=True, timeout=60)
+    result = run_main(evaluate.main, bag)
     assert result.returncode == 1
     assert "Traceback" not in result.stderr and "truncated" in result.stderr

@@ -3,46 +3,21 @@ on a terminal only, one-line errors (ROS-free commands; replay's bar is in test_
 
 from __future__ import annotations
 
-import fcntl
-import os
-import pty
 import re
-import struct
 import subprocess
 import sys
-import termios
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.cli import on_terminal, run_main
+from helpers.paths import DATASETS
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / "bags"
 MODULES = ["attitude_estimator.evaluation.evaluate", "attitude_estimator.data.convert",
            "attitude_estimator.ros.replay", "attitude_estimator.ros.capture",
            "attitude_estimator.evaluation.mag_calibration"]
-
-
-def on_terminal(args: list[str], timeout: float = 300) -> tuple[int, str]:
-    """Run ``args`` with stderr on a pseudo-terminal; (exit status, what stderr showed)."""
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # 24×120
-    with subprocess.Popen(args, cwd=REPO, stdin=subprocess.DEVNULL,
-                          stdout=subprocess.DEVNULL, stderr=slave) as process:
-        os.close(slave)
-        chunks = []
-        while True:
-            try:
-                data = os.read(master, 65536)
-            except OSError:  # EIO: the terminal's other end closed
-                break
-            if not data:
-                break
-            chunks.append(data)
-        status = process.wait(timeout=timeout)
-    os.close(master)
-    return status, b"".join(chunks).decode(errors="replace")
 
 
 @pytest.mark.parametrize("command", [*MODULES, "scripts/demo", "scripts/setup", "scripts/isolated"])
@@ -99,6 +74,7 @@ def test_summarise_refuses_estimates_of_another_bag(tmp_path: Path) -> None:
     from attitude_estimator.data.estimates_csv import EstimatesWriter
     from attitude_estimator.data.loaders import load_file
     from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
+    from attitude_estimator.ros import capture  # ROS-free until it captures
 
     rec = load_file(BAGS / "px4_sample_log_small")
     csv = tmp_path / "other.csv"
@@ -110,8 +86,7 @@ def test_summarise_refuses_estimates_of_another_bag(tmp_path: Path) -> None:
                         ([str(csv), "--summarise", str(BAGS / "px4_sample_log_small"),
                           "--plot", str(tmp_path / "missing" / "p.png")], "no such folder"),
                         ([str(csv), "--plot", str(tmp_path / "p.png")], "--summarise")):
-        result = subprocess.run([sys.executable, "-m", MODULES[3], *args], cwd=REPO,
-                                capture_output=True, text=True, timeout=120)
+        result = run_main(capture.main, *args)  # in-process; its process: progress test
         assert result.returncode in (1, 2), result.stderr
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert words in lines[-1] and "Traceback" not in result.stderr, result.stderr

@@ -12,7 +12,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.cli import run_main
+from helpers.paths import DATASETS
 from pyulog import ULog
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
@@ -46,6 +47,12 @@ def stamp_ns(msg: object) -> int:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
+    """``python -m attitude_estimator.data.convert ARGS`` in-process (``main(argv)``)."""
+    return run_main(convert.main, *args)
+
+
+def run_process(*args: str) -> subprocess.CompletedProcess:
+    """The same as its own process (the command's smoke test)."""
     return subprocess.run(
         [sys.executable, "-m", "attitude_estimator.data.convert", *args],
         capture_output=True, text=True, timeout=120,
@@ -56,7 +63,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 def test_px4_bag_messages_stamps_and_frames(tmp_path: Path, log: str) -> None:
     src = DATA / "px4" / f"{log}.ulg"
     bag = tmp_path / log
-    result = run_cli(str(src), str(bag))
+    # the first log through a real process (`python -m`), the second in-process
+    result = (run_process if log == PX4_LOGS[0] else run_cli)(str(src), str(bag))
     assert result.returncode == 0, result.stderr
     meta = (bag / "metadata.yaml").read_text()
     assert "storage_identifier: mcap" in meta and "version: 9" in meta

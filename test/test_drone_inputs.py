@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers.truth import integrate_exponential
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.batch import estimate_batch
@@ -25,7 +26,7 @@ def _truth(t: np.ndarray, rate: callable) -> tuple[np.ndarray, np.ndarray, np.nd
     integrating on a 0.1 ms grid; returns (q, gyro, accel) at ``t``."""
     fine = np.arange(0.0, t[-1] + 1e-4, 1e-4)
     w = rate(fine)
-    q = quat.integrate_exponential_batch(quat.IDENTITY, 0.5 * (w[:-1] + w[1:]), np.diff(fine))
+    q = integrate_exponential(quat.IDENTITY, 0.5 * (w[:-1] + w[1:]), np.diff(fine))
     q = np.vstack([quat.IDENTITY, q])
     idx = np.clip(np.round(t / 1e-4).astype(int), 0, len(fine) - 1)
     qt = q[idx]

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from helpers.fault_rig import Rig
+from helpers.node_harness import T0_NS, magnetic_field, stamp_ns, still, xyzw
 from rclpy.parameter import Parameter
-from test_faults import Rig
-from test_node import T0_NS, stamp_ns, still, xyzw
 
 from attitude_estimator.ros.node import AttitudeEstimatorNode
 from attitude_estimator.ros.node_parameters import UNUSED_HINTS, parameter_declarations
@@ -38,6 +38,7 @@ def _ros_arg(value: object) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 
+@pytest.mark.dds
 def test_unused_parameters_are_warned_about_once_by_name(rig: Rig) -> None:
     """Every parameter given that the node does not use: one warning naming it (and why);
     publish_tf without tf2_ros: one warning saying so; the names it shares with
@@ -62,6 +63,7 @@ def test_unused_parameters_are_warned_about_once_by_name(rig: Rig) -> None:
     rig.check_outputs()
 
 
+@pytest.mark.dds
 def test_the_installed_params_file_starts_without_warnings(rclpy_context, capfd) -> None:
     """config/attitude_estimator.yaml (the launch file's default: every parameter with its
     default) warns about nothing; a fixed_frame of one's own without publish_tf does, once."""
@@ -77,6 +79,7 @@ def test_the_installed_params_file_starts_without_warnings(rclpy_context, capfd)
     assert err.count("parameter fixed_frame is not used") == 1, err
 
 
+@pytest.mark.dds
 def test_publish_imu_false_creates_no_imu_data(harness_factory) -> None:
     h = harness_factory([Parameter("publish_imu", value=False)])
     h.send(still(T0_NS, 0.2))
@@ -104,6 +107,7 @@ class FakeTf2Ros(types.ModuleType):
         self.TransformBroadcaster = TransformBroadcaster
 
 
+@pytest.mark.dds
 def test_publish_tf_broadcasts_the_attitude_where_tf2_ros_exists(harness_factory,
                                                                  monkeypatch) -> None:
     """With tf2_ros importable, publish_tf sends fixed_frame → IMU frame with the attitude's
@@ -126,6 +130,7 @@ def test_publish_tf_broadcasts_the_attitude_where_tf2_ros_exists(harness_factory
                 t.transform.translation.z) == (0.0, 0.0, 0.0)
 
 
+@pytest.mark.dds
 def test_publish_tf_without_tf2_ros_warns_and_runs(rclpy_context, monkeypatch, capfd) -> None:
     monkeypatch.setitem(sys.modules, "tf2_ros", None)  # import tf2_ros → ImportError
     node = AttitudeEstimatorNode(namespace="/notf", parameter_overrides=[
@@ -190,6 +195,7 @@ def test_launch_file_names_installed_files_and_declared_parameters(monkeypatch) 
     assert used == set(arguments), set(arguments) ^ used
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize("name", ["mavros.yaml", "attitude_estimator.yaml"])
 def test_shipped_configs_set_only_declared_parameters(rclpy_context, name: str) -> None:
     """The shipped params files load into the node and set only parameters it declares (so
@@ -216,22 +222,7 @@ def test_mavros_config_says_what_a_mavros_user_needs() -> None:
 
 
 # ---------------------------------------------------------------------------- magnetometer
-def magnetic_field(stamp: int, heading: float, frame_id: str = "imu_link") -> object:
-    """The field a level sensor with ``heading`` (rad, ENU yaw) measures: 50 µT, dip 60°."""
-    from sensor_msgs.msg import MagneticField
-
-    from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
-
-    b, dip = 50e-6, math.radians(60.0)
-    north, down = b * math.cos(dip), b * math.sin(dip)
-    msg = MagneticField()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = nanoseconds_to_stamp(stamp)
-    msg.header.frame_id = frame_id
-    f = msg.magnetic_field
-    f.x, f.y, f.z = math.sin(heading) * north, math.cos(heading) * north, -down
-    return msg
-
-
+@pytest.mark.dds
 @pytest.mark.parametrize("use_mag", [True, False])
 def test_imu_mag_gives_the_heading(harness_factory, use_mag: bool) -> None:
     """imu/mag (imu_filter_madgwick's topic, MAVROS' /mavros/imu/mag) with use_mag: the yaw

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.paths import DATASETS
+from helpers.truth import integrate_exponential
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.batch import estimate_batch
@@ -95,7 +96,7 @@ def _synthetic_motion(seed: int, duration: float = 60.0, gyro_density: float = 0
     phase = rng.uniform(0.0, 2.0 * np.pi, (3, 3))
     omega = np.stack([sum(amp[i, j] * np.sin(2 * np.pi * freq[i, j] * t + phase[i, j])
                           for j in range(3)) for i in range(3)], axis=1)
-    q_true = quat.integrate_exponential_batch(quat.IDENTITY, omega, np.full(n, 1.0 / RATE))
+    q_true = integrate_exponential(quat.IDENTITY, omega, np.full(n, 1.0 / RATE))
     accel = quat.rotate(quat.conjugate(q_true), np.array([0.0, 0.0, G]))
     gyro = omega + np.asarray(bias) + rng.normal(0.0, gyro_density * math.sqrt(RATE), (n, 3))
     accel = accel + rng.normal(0.0, accel_density * math.sqrt(RATE), (n, 3))

@@ -1,47 +1,32 @@
-"""The evaluation CLI end to end (subprocess, ROS-free), its errors, the peers' conventions and
-the plot helpers."""
+"""The evaluation CLI end to end (in-process through main(argv); as a process with -m, and
+ROS-free with rclpy unimportable), its errors, the peers' conventions and the plot helpers."""
 
 from __future__ import annotations
 
 import csv
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.evaluate_cli import (
+    TRIAL,
+    assert_one_line_error,
+    evaluate,
+    evaluate_process,
+    synthetic_recording,
+)
+from helpers.paths import DATASETS
 
-from attitude_estimator.core import quaternion as quat
 from attitude_estimator.data import loaders
-from attitude_estimator.data.recording import Recording
 from attitude_estimator.evaluation import metrics, peers, plots
 
 REPO = Path(__file__).resolve().parents[1]
-TRIAL = DATASETS / "broad" / "02_undisturbed_slow_rotation_B.hdf5"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-# Runs the module as `-m` would, with rclpy made unimportable: proves the CLI is ROS-free.
-ROS_FREE = ("import runpy, sys; sys.modules['rclpy'] = None; sys.argv[0] = 'evaluate'; "
-            "runpy.run_module('attitude_estimator.evaluation.evaluate', run_name='__main__')")
-
-
-def run_cli(*args: str | Path, ros_free: bool = True) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-c", ROS_FREE] if ros_free else [
-        sys.executable, "-m", "attitude_estimator.evaluation.evaluate"]
-    return subprocess.run([*command, *map(str, args)], cwd=REPO, capture_output=True,
-                          text=True, timeout=600)
-
-
-def assert_one_line_error(result: subprocess.CompletedProcess, status: int, *words: str) -> None:
-    assert result.returncode == status, result.stderr
-    assert "Traceback" not in result.stderr
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1, result.stderr
-    for word in words:
-        assert word in lines[0]
+run_cli = evaluate  # in-process main(argv); one ROS-free run is a process (ENU / NED)
 
 
 @pytest.fixture(scope="module")
@@ -57,39 +42,47 @@ def clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """One `python -m attitude_estimator.evaluation.evaluate TRIAL --json --estimates --plot`."""
+    """One `evaluate CLIP --json --estimates --plot` of the trial's samples 8000..20000 with its
+    magnetometer (rest, then motion: what each test below reads of a run; the whole trial,
+    4.4 times longer, only took longer)."""
     out = tmp_path_factory.mktemp("full")
+    trial = out / "clip_02_9d.hdf5"
+    with h5py.File(TRIAL, "r") as src, h5py.File(trial, "w") as dst:
+        for name in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement"):
+            dst[name] = src[name][8000:20000]
+        dst.attrs["sampling_rate"] = src.attrs["sampling_rate"]
     (out / "est").mkdir()
     (out / "plots").mkdir()
-    result = run_cli(TRIAL, "--json", out / "r.json", "--estimates", out / "est",
-                     "--plot", out / "plots", ros_free=False)
+    result = run_cli(trial, "--json", out / "r.json", "--estimates", out / "est",
+                     "--plot", out / "plots")
     assert result.returncode == 0, result.stderr
-    return {"out": out, "result": result, "json": json.loads((out / "r.json").read_text())}
+    return {"out": out, "result": result, "json": json.loads((out / "r.json").read_text()),
+            "trial": trial}
 
 
 def test_cli_json_schema_and_table(full_run: dict) -> None:
     document = full_run["json"]
     assert set(document) >= {"trials", "mean_inclination_rmse_deg"}
-    entry = document["trials"][TRIAL.stem]
-    (rec,) = loaders.load(TRIAL)
+    entry = document["trials"][full_run["trial"].stem]
+    (rec,) = loaders.load(full_run["trial"])
     assert entry["samples"] == len(rec)
     assert isinstance(entry["inclination_rmse_deg"], float)
     assert 0.0 < entry["inclination_rmse_deg"] < 10.0
     means = [t["inclination_rmse_deg"] for t in document["trials"].values()]
     assert document["mean_inclination_rmse_deg"] == pytest.approx(np.mean(means), abs=1e-12)
     table = full_run["result"].stdout
-    assert TRIAL.stem in table and "mean" in table
+    assert full_run["trial"].stem in table and "mean" in table
     assert f"{entry['inclination_rmse_deg']:.3f}" in table
 
 
 def test_cli_estimates_csv(full_run: dict) -> None:
-    path = full_run["out"] / "est" / f"{TRIAL.stem}.csv"
+    path = full_run["out"] / "est" / f"{full_run['trial'].stem}.csv"
     with path.open() as f:
         rows = list(csv.reader(f))
     assert rows[0] == ["t", "qw", "qx", "qy", "qz"]
-    assert len(rows) - 1 == full_run["json"]["trials"][TRIAL.stem]["samples"]
+    assert len(rows) - 1 == full_run["json"]["trials"][full_run["trial"].stem]["samples"]
     values = np.array(rows[1:], dtype=float)
-    (rec,) = loaders.load(TRIAL)
+    (rec,) = loaders.load(full_run["trial"])
     np.testing.assert_allclose(values[:, 0], rec.stamps, atol=1e-9)
     finite = np.all(np.isfinite(values[:, 1:]), axis=1)
     assert finite.mean() > 0.99
@@ -99,7 +92,7 @@ def test_cli_estimates_csv(full_run: dict) -> None:
 def test_cli_plots_are_real_images(full_run: dict) -> None:
     import matplotlib.image
 
-    for name in (f"{TRIAL.stem}_error.png", "summary.png"):
+    for name in (f"{full_run['trial'].stem}_error.png", "summary.png"):
         path = full_run["out"] / "plots" / name
         assert path.read_bytes()[:8] == PNG_SIGNATURE
         assert path.stat().st_size > 10_000
@@ -113,17 +106,17 @@ def test_cli_rmse_equals_metrics_of_estimate_batch(full_run: dict) -> None:
     from attitude_estimator.core.batch import estimate_batch
     from attitude_estimator.core.parameters import EstimatorParameters
 
-    (rec,) = loaders.load(TRIAL)
+    (rec,) = loaders.load(full_run["trial"])
     assert rec.mag is not None and rec.mag_stamps_ns is None
     batch = estimate_batch(rec.stamps, rec.gyro, rec.accel, EstimatorParameters(),
                            rec.stamps, rec.mag)
     direct = metrics.evaluate_trial(batch.quaternions, rec, heading=True)
-    entry = full_run["json"]["trials"][TRIAL.stem]
+    entry = full_run["json"]["trials"][full_run["trial"].stem]
     assert entry["inclination_rmse_deg"] == pytest.approx(direct.inclination_rmse_deg, abs=1e-9)
     assert entry["heading_rmse_deg"] == pytest.approx(direct.heading_rmse_deg, abs=1e-9)
     assert entry["total_rmse_deg"] == pytest.approx(direct.total_rmse_deg, abs=1e-9)
     assert entry["scored_samples"] == direct.scored_samples
-    values = np.loadtxt(full_run["out"] / "est" / f"{TRIAL.stem}.csv", delimiter=",",
+    values = np.loadtxt(full_run["out"] / "est" / f"{full_run['trial'].stem}.csv", delimiter=",",
                         skiprows=1)
     np.testing.assert_allclose(values[:, 1:], batch.quaternions, atol=1e-9)
 
@@ -193,7 +186,8 @@ def test_param_override_changes_result(clip: Path, tmp_path: Path) -> None:
 
 
 def test_ned_output_scores_like_enu(clip: Path, tmp_path: Path) -> None:
-    enu = run_cli(clip, "--json", tmp_path / "enu.json")
+    """(Also the ROS-free process smoke test: ENU runs with rclpy unimportable.)"""
+    enu = evaluate_process(clip, "--json", tmp_path / "enu.json")
     ned = run_cli(clip, "--json", tmp_path / "ned.json", "--param", "world_frame=ned")
     assert enu.returncode == 0 and ned.returncode == 0, ned.stderr
     a, b = (json.loads((tmp_path / f).read_text())["mean_inclination_rmse_deg"]
@@ -242,11 +236,10 @@ def test_compare_adds_peers_side_by_side(clip: Path, tmp_path: Path) -> None:
     assert "peers, treated as ours: gyro_sampling = instantaneous" in result.stdout
 
 
-def test_missing_peer_library_is_a_clear_error(clip: Path) -> None:
-    blocked = ROS_FREE.replace("sys.modules['rclpy'] = None;",
-                               "sys.modules['rclpy'] = None; sys.modules['vqf'] = None;")
-    result = subprocess.run([sys.executable, "-c", blocked, str(clip), "--compare", "vqf"],
-                            cwd=REPO, capture_output=True, text=True, timeout=600)
+def test_missing_peer_library_is_a_clear_error(clip: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "vqf", None)  # not importable
+    result = run_cli(clip, "--compare", "vqf")
     assert_one_line_error(result, 1, "vqf", "pip install")
 
 
@@ -333,9 +326,11 @@ def test_decimate_evaluates_every_kth_sample(clip: Path, tmp_path: Path) -> None
     assert_one_line_error(run_cli(clip, "--decimate", "0"), 2, "--decimate")
 
 
-def test_lag_removed_for_estimates_only(tmp_path: Path) -> None:
+def test_lag_removed_for_estimates_only(clip: Path, tmp_path: Path) -> None:
     """PX4's EKF2 (an estimate) is shifted by its measured lag; BROAD's optical reference
-    (truth) is not, its lag (the IMU's delay) is only printed; overrides do what they say."""
+    (truth) is not, its lag (the IMU's delay) is only printed; overrides do what they say.
+    (BROAD: the clip of a trial, rest then motion; its lag measures as the whole trial's,
+    −4.17 ms, at a fifth of the samples.)"""
     from attitude_estimator.core.parameters import EstimatorParameters
     from attitude_estimator.data.reference import shift_reference
     from attitude_estimator.evaluation.lag import measure_lag
@@ -345,18 +340,18 @@ def test_lag_removed_for_estimates_only(tmp_path: Path) -> None:
     for label, extra in {"auto": [], "off": ["--reference-lag", "0"],
                          "fixed": ["--reference-lag", "3"],
                          "truth": ["--reference-kind", "truth"]}.items():
-        result = run_cli(log, TRIAL, "--json", tmp_path / f"{label}.json", *extra)
+        result = run_cli(log, clip, "--json", tmp_path / f"{label}.json", *extra)
         assert result.returncode == 0, result.stderr
         docs[label] = json.loads((tmp_path / f"{label}.json").read_text())["trials"]
         if label == "auto":
             assert "ground truth: not shifted; the gyro lags it by" in result.stdout
-    px4, broad = docs["auto"]["sample_appended_multiple"], docs["auto"][TRIAL.stem]
+    px4, broad = docs["auto"]["sample_appended_multiple"], docs["auto"][clip.stem]
     rec = loaders.load_file(log)
     lag = measure_lag(rec, EstimatorParameters().gyro_sampling)
     assert px4["reference_lag_ms"] == pytest.approx(lag.seconds * 1e3, abs=1e-12)
     assert px4["reference_lag_removed_ms"] == px4["reference_lag_ms"] != 0.0
     assert broad["reference_lag_ms"] < -1.0 and broad["reference_lag_removed_ms"] == 0.0
-    assert broad["inclination_rmse_deg"] == docs["off"][TRIAL.stem]["inclination_rmse_deg"]
+    assert broad["inclination_rmse_deg"] == docs["off"][clip.stem]["inclination_rmse_deg"]
     from attitude_estimator.core.batch import estimate_batch
     from attitude_estimator.evaluation.trial import magnetometer_input
 
@@ -366,7 +361,7 @@ def test_lag_removed_for_estimates_only(tmp_path: Path) -> None:
     assert px4["roll_rms_deg"] == pytest.approx(shifted.roll_rms_deg, abs=1e-12)
     assert docs["off"]["sample_appended_multiple"]["reference_lag_removed_ms"] == 0.0
     assert docs["off"]["sample_appended_multiple"]["roll_rms_deg"] != px4["roll_rms_deg"]
-    for trial in ("sample_appended_multiple", TRIAL.stem):  # a fixed shift applies to all
+    for trial in ("sample_appended_multiple", clip.stem):  # a fixed shift applies to all
         assert docs["fixed"][trial]["reference_lag_removed_ms"] == pytest.approx(3.0)
     assert docs["truth"]["sample_appended_multiple"]["reference_lag_removed_ms"] == 0.0
     assert docs["truth"]["sample_appended_multiple"]["kind"] == "truth"
@@ -383,21 +378,6 @@ def test_output_into_a_missing_folder_is_refused(clip: Path, tmp_path: Path, opt
 
 
 # --- peers: conventions checked at rest and while tumbling ---------------------------------
-
-
-def synthetic_recording(rate: float = 200.0) -> Recording:
-    """5 s at rest tilted (roll 0.5, pitch −0.3 rad), then 15 s tumbling at a constant body
-    rate: q(t) = q0 ⊗ exp(½ ω t) exactly; accel = R(q)ᵀ (0, 0, g), the specific force."""
-    n_rest, n_move = int(5 * rate), int(15 * rate)
-    q0 = quat.from_euler(0.5, -0.3, 0.2)
-    omega = np.array([0.3, -0.5, 0.8])
-    t = np.arange(n_rest + n_move) / rate
-    moving = np.clip(t - 5.0, 0.0, None)
-    q = quat.multiply(q0, quat.exp(0.5 * omega * moving[:, None]))
-    gyro = np.where((t >= 5.0)[:, None], omega, 0.0)
-    accel = quat.rotate(quat.conjugate(q), np.array([0.0, 0.0, 9.81]))
-    return Recording(name="synthetic", stamps=t, gyro=gyro, accel=accel, reference=q,
-                     movement=t >= 2.0, kind="broad", rate_hz=rate)
 
 
 @pytest.mark.parametrize("name", ["vqf", "fusion", "madgwick"])

@@ -2,9 +2,10 @@
 it arrives, min_wake_interval batches messages, executor_period spaces the executor's work.
 
 The estimator node runs alone under :class:`FastLoop` (its own executor); the test node of
-:mod:`test_node`'s harness publishes and records. Nothing here asserts a speed: the loop's own
-counters (wake-ups, messages taken, executor polls) and the node's outputs show what it did,
-with wide margins for a loaded 2-core machine (load only makes batches larger and polls fewer).
+the harness (:mod:`helpers.node_harness`) publishes and records. Nothing here asserts a speed:
+the loop's own counters (wake-ups, messages taken, executor polls) and the node's outputs show
+what it did, with wide margins for a loaded 2-core machine (load only makes batches larger and
+polls fewer).
 """
 
 from __future__ import annotations
@@ -14,26 +15,29 @@ import threading
 import time
 
 import pytest
-from conftest import spin_until
 from geometry_msgs.msg import QuaternionStamped
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
-from rosgraph_msgs.msg import Clock
-from test_node import (
+from helpers.dds import spin_until
+from helpers.node_harness import (
     T0_NS,
     G,
     Harness,
     Sample,
     imu_message,
+    magnetic_field,
     next_ns,
     roll_rotation,
     stamp_ns,
     still,
 )
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
 
 from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
 from attitude_estimator.ros.fast_loop import FastLoop
+
+pytestmark = pytest.mark.dds
 
 SIM_T0_NS = 5_000 * 1_000_000_000  # origin of the simulated /clock
 
@@ -194,7 +198,6 @@ def test_queued_imu_and_magnetometer_are_taken_in_stamp_order(harness_factory) -
     executor path serves one subscription after the other (printed for comparison)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import MagneticField
-    from test_drop_in import magnetic_field
 
     def burst(path: str) -> dict[str, int]:
         h = harness_factory([Parameter("use_mag", value=True)],

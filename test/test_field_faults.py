@@ -1,15 +1,16 @@
 """Faults a drone will meet (issue 14), each against the node process over real DDS.
 
 Run inside the private network namespace (``scripts/test``). Every case feeds the running
-``attitude_estimator`` console script from this process (as in :mod:`test_faults`, whose
-:class:`~test_faults.Rig` it reuses) and reads ``attitude``, ``/diagnostics`` and the node's
-log; simulated time is in :mod:`test_node_process`. Cases: two IMUs on one topic (different
-``frame_id`` and clocks), degradation piling up, repeated and early signals, wrong parameter
-types at start-up, invalid stamps, truncated messages.
+``attitude_estimator`` console script from this process (the
+:class:`~helpers.fault_rig.Rig` that :mod:`test_faults` uses too) and reads ``attitude``,
+``/diagnostics`` and the node's log; simulated time is in :mod:`test_node_process`. Cases:
+two IMUs on one topic (different ``frame_id`` and clocks), degradation piling up, repeated and
+early signals, wrong parameter types at start-up, invalid stamps, truncated messages.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import struct
@@ -20,10 +21,7 @@ from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
-from imu_source import serialise_imu
-from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import Imu
-from test_faults import (
+from helpers.fault_rig import (
     INPUT,
     RATE_HZ,
     ROOT,
@@ -33,6 +31,9 @@ from test_faults import (
     is_finite_unit,
     node_command,
 )
+from imu_source import serialise_imu
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu
 
 from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
 
@@ -97,6 +98,7 @@ def rotated_imu(frame_id: str, clock: Clock):
 
 
 # ------------------------------------------------------------------------ two sources
+@pytest.mark.dds
 def test_two_imus_on_one_topic_lock_onto_the_first(rig: Rig) -> None:
     """A second IMU (other frame_id, mounted rotated 90°, another clock) joins the topic:
     its messages are rejected as other_source, the output stays level, the filter is never
@@ -129,6 +131,7 @@ def test_two_imus_on_one_topic_lock_onto_the_first(rig: Rig) -> None:
     stream_until(rig, OK, clock_a)  # the second IMU is gone: OK again after the window
 
 
+@pytest.mark.dds
 def test_two_drivers_with_one_frame_id_on_different_clocks_are_an_error(rig: Rig) -> None:
     """Two drivers publish the same IMU (same frame_id) on clocks 5 s apart: the stamp gate
     keeps the stream it has, the other's samples are dropped as stamp outliers, the filter is
@@ -153,6 +156,7 @@ def test_two_drivers_with_one_frame_id_on_different_clocks_are_an_error(rig: Rig
     rig.check_outputs()
 
 
+@pytest.mark.dds
 def test_expected_frame_id_selects_the_source(rig: Rig) -> None:
     """With expected_frame_id, only that IMU is used even if another one comes first."""
     b_frame = rig.frame_id + "_b"
@@ -177,6 +181,7 @@ def test_expected_frame_id_selects_the_source(rig: Rig) -> None:
 
 
 # ------------------------------------------------------------------------ degradation
+@pytest.mark.dds
 def test_degradation_piling_up_is_visible(rig: Rig) -> None:
     """Gaps every 0.4 s → ERROR naming the re-initialisations; 10 % NaN → WARN naming the
     rejections; clean data for longer than degradation_window → OK again."""
@@ -206,6 +211,7 @@ def test_degradation_piling_up_is_visible(rig: Rig) -> None:
 
 
 # ------------------------------------------------------------------------ signals
+@pytest.mark.dds
 @pytest.mark.parametrize(("first", "second", "delays"), [
     (signal.SIGINT, signal.SIGINT, (0.003, 0.02, 0.04, 0.08)),
     (signal.SIGTERM, signal.SIGTERM, (0.01, 0.05)),
@@ -227,14 +233,32 @@ def test_second_signal_a_few_ms_later_exits_0(rig: Rig, first: int, second: int,
         assert "Traceback" not in log and "InvalidHandle" not in log, log[-3000:]
 
 
-@pytest.mark.parametrize("delay", [0.25, 0.5])
-def test_signal_during_start_up_exits_0_without_traceback(tmp_path: Path, delay: float) -> None:
-    """SIGINT while the node is still importing its modules: a clean exit 0."""
+def loaded(process: subprocess.Popen, library: str, timeout: float = 60.0) -> bool:
+    """Until ``process`` has mapped a shared object whose name contains ``library`` (its
+    ``/proc/PID/maps``: the import that loads it is under way); False if it exited first."""
+    maps = Path(f"/proc/{process.pid}/maps")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
+        with contextlib.suppress(OSError):  # between fork and exec, or just exited
+            if library in maps.read_text():
+                return True
+        time.sleep(0.001)
+    return False
+
+
+@pytest.mark.dds
+@pytest.mark.parametrize("library", ["_rclpy_pybind11", "_flapack"],
+                         ids=["importing-rclpy", "importing-scipy"])
+def test_signal_during_start_up_exits_0_without_traceback(tmp_path: Path, library: str) -> None:
+    """SIGINT while the node is still importing its modules: a clean exit 0. Sent once the
+    process has loaded the extension of the stage meant (rclpy's, at the start of ``main``'s
+    imports; scipy's LAPACK, under filterpy, half-way through them), not after a wall-clock
+    delay that a loaded or an idle host turns into another stage."""
     log = tmp_path / "node.log"
     with open(log, "wb") as out:
         process = subprocess.Popen([*node_command(), "--ros-args", "-r", "__ns:=/early"],
                                    cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
-        time.sleep(delay)
+        assert loaded(process, library), log.read_text()
         process.send_signal(signal.SIGINT)
         code = process.wait(30)
     text = log.read_text()
@@ -258,6 +282,7 @@ def test_signal_before_main_runs_exits_0_without_traceback() -> None:
 
 
 # ------------------------------------------------------------------------ parameters
+@pytest.mark.dds
 @pytest.mark.parametrize(("args", "name", "expected", "given"), [
     (["-p", "max_dt:=5"], "max_dt", "double", "5"),
     (["-p", "max_dt:=fast"], "max_dt", "double", "fast"),
@@ -286,6 +311,7 @@ def with_stamp(buf: bytes, sec: int, nanosec: int) -> bytes:
     return buf[:4] + _STAMP.pack(sec, nanosec) + buf[12:]
 
 
+@pytest.mark.dds
 def test_invalid_stamps_are_rejected_never_published(rig: Rig) -> None:
     """Stamps that are no valid ROS time never reach an output (counted invalid_stamp):
     a driver that does not normalise (sec, nanosec ≥ 10⁹ — here the very next instants of the
@@ -315,6 +341,7 @@ def test_invalid_stamps_are_rejected_never_published(rig: Rig) -> None:
 
 
 # ------------------------------------------------------------------------ malformed
+@pytest.mark.dds
 def test_truncated_message_is_reported_as_truncated(rig: Rig) -> None:
     """An Imu cut to 17–20 bytes (inside its frame_id) is 'truncated', in the log and in
     /diagnostics, not 'bad frame_id length'."""

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.paths import DATASETS
+from helpers.truth import integrate_exponential
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.data.loaders import load_file
@@ -29,7 +30,7 @@ def omega(t: np.ndarray) -> np.ndarray:
 def truth() -> tuple[np.ndarray, np.ndarray]:
     """(times s, attitude) of the motion at 10 kHz: q(t_k) for t_k = k · FINE."""
     t = np.arange(0.0, 21.0, FINE)
-    q = quat.integrate_exponential_batch(quat.IDENTITY, omega(t[:-1] + FINE / 2), np.diff(t))
+    q = integrate_exponential(quat.IDENTITY, omega(t[:-1] + FINE / 2), np.diff(t))
     return t, np.vstack([quat.IDENTITY, q])
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.paths import DATASETS
 
 from attitude_estimator.data import loaders
 from attitude_estimator.data.recording import LoadError

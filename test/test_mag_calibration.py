@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.cli import run_main
+from helpers.paths import DATASETS
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.evaluation.mag_calibration import MIN_COVERAGE, fit_hard_iron
@@ -42,8 +42,10 @@ def test_turns_about_one_axis_do_not_calibrate() -> None:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "attitude_estimator.evaluation.mag_calibration",
-                           *args], capture_output=True, text=True, timeout=120)
+    """The command in-process (``main(argv)``; its process: test_cli's --help)."""
+    from attitude_estimator.evaluation import mag_calibration
+
+    return run_main(mag_calibration.main, *args)
 
 
 def test_cli_on_a_calibrated_broad_trial_and_refusals() -> None:

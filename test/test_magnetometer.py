@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from mag_streams import (
+from helpers.mag_streams import (
     BROAD,
     FIELD,
     P0,

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from mag_streams import (
+from helpers.mag_streams import (
     DIP,
     FIELD,
     P0,

@@ -4,36 +4,46 @@ Each test builds a fresh :class:`AttitudeEstimatorNode` in its own namespace plu
 that publishes ``sensor_msgs/Imu`` and records the outputs. The estimator node's input is
 made reliable with a deep queue here so that no message is lost and counts are exact (the
 default best-effort input is exercised by ``test_node_process.py``). FastLoop has its own
-tests in ``test_fast_loop.py``; the ``harness_factory`` fixture is in ``conftest.py``.
+tests in ``test_fast_loop.py``; the harness is in :mod:`helpers.node_harness`, its
+``harness_factory`` fixture in ``conftest.py``.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from conftest import spin_until
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import QuaternionStamped
-from rcl_interfaces.srv import SetParameters
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticStatus
+from helpers.node_harness import (
+    STEP_NS,
+    T0_NS,
+    G,
+    Sample,
+    angle_between_deg,
+    fresh_namespace,
+    imu_message,
+    inclination_deg,
+    is_unit_finite,
+    next_ns,
+    offline_attitudes,
+    offline_update,
+    roll_rotation,
+    stamp_ns,
+    still,
+    xyzw,
+    xyzw_to_wxyz,
+)
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Imu
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.estimator import AttitudeEstimator
 from attitude_estimator.data.ros_convention import (
     nanoseconds_to_stamp,
     quaternion_to_ros,
-    stamp_to_nanoseconds,
     stamp_to_seconds,
 )
 from attitude_estimator.ros.imu_output import COVARIANCE_REFRESH
@@ -45,168 +55,10 @@ from attitude_estimator.ros.node_parameters import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-G = 9.81
-RATE_HZ = 200
-STEP_NS = 1_000_000_000 // RATE_HZ
-T0_NS = 1_000 * 1_000_000_000  # stamps start at 1000 s
-_counter = itertools.count()
-
-
-# ---------------------------------------------------------------------------- streams
-@dataclass(frozen=True)
-class Sample:
-    """One IMU message to send: stamp (ns), gyro (rad/s), accel (m/s²)."""
-
-    stamp_ns: int
-    gyro: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    accel: tuple[float, float, float] = (0.0, 0.0, G)
-    gyro_cov0: float = 0.0
-    frame_id: str = "imu_link"
-
-
-def imu_message(s: Sample) -> Imu:
-    msg = Imu()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = nanoseconds_to_stamp(s.stamp_ns)
-    msg.header.frame_id = s.frame_id
-    msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = s.gyro
-    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = s.accel
-    msg.angular_velocity_covariance[0] = s.gyro_cov0
-    return msg
-
-
-def still(start_ns: int, seconds: float, accel=(0.0, 0.0, G)) -> list[Sample]:
-    """Level and still: gyro 0, accel +g on z (ENU/FLU sensor)."""
-    n = round(seconds * RATE_HZ)
-    return [Sample(start_ns + i * STEP_NS, accel=accel) for i in range(n)]
-
-
-def roll_rotation(start_ns: int, seconds: float, rate: float) -> list[Sample]:
-    """Constant rate about sensor x from level: accel = R_x(θ)ᵀ (0, 0, g) = (0, g sinθ, g cosθ)."""
-    n = round(seconds * RATE_HZ)
-    out = []
-    for i in range(1, n + 1):
-        theta = rate * i / RATE_HZ
-        out.append(Sample(start_ns + (i - 1) * STEP_NS, gyro=(rate, 0.0, 0.0),
-                          accel=(0.0, G * math.sin(theta), G * math.cos(theta))))
-    return out
-
-
-def next_ns(samples: list[Sample]) -> int:
-    return samples[-1].stamp_ns + STEP_NS
-
-
-def stamp_ns(msg) -> int:
-    """A message's ``header.stamp`` in integer nanoseconds."""
-    return stamp_to_nanoseconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
-
-
-def xyzw_to_wxyz(q) -> np.ndarray:
-    return np.array([q.w, q.x, q.y, q.z])
-
-
-def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """Rotation angle of a ⊗ b⁻¹, degrees."""
-    e = quat.multiply(a, quat.inverse(b))
-    return math.degrees(2.0 * math.acos(min(1.0, abs(float(e[0])))))
-
-
-def inclination_deg(q: np.ndarray) -> float:
-    """Angle between the sensor z axis rotated to the world and world up."""
-    x, y = q[1], q[2]
-    return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))
-
-
-def is_unit_finite(q) -> bool:
-    v = (q.x, q.y, q.z, q.w)
-    return all(math.isfinite(c) for c in v) and abs(sum(c * c for c in v) - 1.0) < 1e-6
-
-
-def offline_update(estimator: AttitudeEstimator, s: Sample) -> bool:
-    """Feed ``s`` to an offline estimator exactly as the node does; True if accepted."""
-    stamp = stamp_to_seconds(*nanoseconds_to_stamp(s.stamp_ns))
-    return estimator.update(stamp, *s.gyro, *s.accel).accepted
-
-
-def offline_attitudes(estimator: AttitudeEstimator,
-                      samples: Iterable[Sample]) -> list[tuple[float, ...]]:
-    """ROS (x, y, z, w) attitude after each accepted sample of ``samples``."""
-    return [quaternion_to_ros(estimator.quaternion) for s in samples
-            if offline_update(estimator, s)]
-
-
-def xyzw(q) -> tuple[float, float, float, float]:
-    return (q.x, q.y, q.z, q.w)
-
-
-# ---------------------------------------------------------------------------- harness
-@dataclass
-class Harness:
-    """Estimator node + a test node (Imu publisher, attitude/imu/diagnostics recorders)."""
-
-    node: AttitudeEstimatorNode
-    peer: Node
-    executor: SingleThreadedExecutor
-    namespace: str
-    publisher: object
-    attitudes: list[QuaternionStamped] = field(default_factory=list)
-    imus: list[Imu] = field(default_factory=list)
-    diagnostics: list[DiagnosticArray] = field(default_factory=list)
-
-    def send(self, samples: Iterable[Sample]) -> None:
-        for s in samples:
-            self.publisher.publish(imu_message(s))
-
-    def wait_for(self, predicate, timeout: float = 15.0) -> bool:
-        return spin_until(self.executor, predicate, timeout)
-
-    def wait_processed(self, received: int, timeout: float = 15.0) -> None:
-        """Until the node has received ``received`` messages in total and the outputs of
-        those messages arrived (the attitude count stops lagging ``published``)."""
-        assert self.wait_for(lambda: self.node.counts["received"] >= received, timeout), (
-            f"node received {self.node.counts['received']} of {received}")
-        assert self.wait_for(
-            lambda: len(self.attitudes) >= self.node.counts["published"], timeout)
-
-    def set_parameters(self, *params: Parameter):
-        """Through the node's real set_parameters service; returns the results."""
-        client = self.peer.create_client(
-            SetParameters, f"{self.namespace}/attitude_estimator/set_parameters")
-        assert client.wait_for_service(timeout_sec=10.0)
-        future = client.call_async(SetParameters.Request(
-            parameters=[p.to_parameter_msg() for p in params]))
-        assert self.wait_for(future.done, 10.0)
-        self.peer.destroy_client(client)
-        return future.result().results
-
-
-def make_harness(overrides: Iterable[Parameter] = (), reliable_input: bool = True,
-                 executor: SingleThreadedExecutor | None = None,
-                 add_node_to_executor: bool = True) -> Harness:
-    namespace = f"/t{next(_counter)}"
-    params = [Parameter("qos_reliability", value="reliable"),
-              Parameter("qos_depth", value=5000)] if reliable_input else []
-    node = AttitudeEstimatorNode(namespace=namespace,
-                                 parameter_overrides=params + list(overrides))
-    peer = Node(f"peer{next(_counter)}", namespace=namespace)
-    executor = executor or SingleThreadedExecutor()
-    if add_node_to_executor:
-        executor.add_node(node)
-    executor.add_node(peer)
-    qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE
-                     if reliable_input else ReliabilityPolicy.BEST_EFFORT)
-    h = Harness(node, peer, executor, namespace, peer.create_publisher(Imu, "imu/data_raw", qos))
-    out_qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-    peer.create_subscription(QuaternionStamped, "attitude", h.attitudes.append, out_qos)
-    peer.create_subscription(Imu, "imu/data", h.imus.append, out_qos)
-    peer.create_subscription(DiagnosticArray, "/diagnostics", h.diagnostics.append, 50)
-    assert h.wait_for(lambda: h.publisher.get_subscription_count() >= 1
-                      and node.attitude_publisher.get_subscription_count() >= 1
-                      and (node.imu_output is None
-                           or node.imu_output.publisher.get_subscription_count() >= 1), 15.0)
-    return h
 
 
 # ---------------------------------------------------------------------------- tests
+@pytest.mark.dds
 def test_known_rotation_gives_the_right_attitude(harness_factory) -> None:
     """Level → 90° about sensor x in 1 s → still: final attitude = 90° roll (ENU)."""
     h = harness_factory()
@@ -228,6 +80,7 @@ def test_known_rotation_gives_the_right_attitude(harness_factory) -> None:
     assert counts["initialised"] == 1 and counts["rejected"] == 0
 
 
+@pytest.mark.dds
 def test_ned_world_frame_at_rest(harness_factory) -> None:
     """world_frame=ned: a level, still FLU sensor is the ENU → NED rotation (x ↔ y, z flips)."""
     h = harness_factory([Parameter("world_frame", value="ned")])
@@ -249,6 +102,7 @@ BAD_INPUTS = [
 core makes of each (rejected, or gyro only) is the offline estimator's verdict."""
 
 
+@pytest.mark.dds
 def test_every_bad_input_is_rejected_and_counted(harness_factory) -> None:
     """Every bad sample gets the offline estimator's verdict, counted under the same reason;
     only accepted samples are published, and the node never published a bad value."""
@@ -281,6 +135,7 @@ def test_every_bad_input_is_rejected_and_counted(harness_factory) -> None:
     assert counts["reset"] == 0 and counts["gap"] == 0 and counts["initialised"] == 1
 
 
+@pytest.mark.dds
 def test_malformed_bytes_are_counted_not_fatal(harness_factory) -> None:
     """Raw bytes that are no Imu (published raw on the topic) → 'malformed'."""
     h = harness_factory()
@@ -292,6 +147,7 @@ def test_malformed_bytes_are_counted_not_fatal(harness_factory) -> None:
     assert h.node.counts["published"] == len(good)
 
 
+@pytest.mark.dds
 def test_backward_time_jump_resets_and_gap_reinitialises(harness_factory) -> None:
     h = harness_factory()
     first = still(T0_NS, 0.5)
@@ -309,6 +165,7 @@ def test_backward_time_jump_resets_and_gap_reinitialises(harness_factory) -> Non
     assert [stamp_ns(m) for m in h.attitudes] == [s.stamp_ns for s in accepted]
 
 
+@pytest.mark.dds
 def test_runtime_parameter_change_applies_and_invalid_is_refused(harness_factory) -> None:
     """Changes through the set_parameters service apply from the next sample on and keep the
     filter state: the outputs equal an offline estimator changed at the same sample, bit for
@@ -361,6 +218,7 @@ def yaw_rotated(xyzw_: tuple[float, ...], yaw: float) -> tuple[float, ...]:
     return tuple(float(v) for v in (r[1], r[2], r[3], r[0]))
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize(("world_frame", "frame_id", "stddev", "yaw_offset"), [
     ("enu", "", 0.0, 0.0), ("ned", "", 0.0, 0.0), ("enu", "base_imu", 0.01, math.pi / 2)],
     ids=["enu", "ned", "frame_id-stddev-yaw_offset"])
@@ -417,6 +275,7 @@ def test_publish_imu_carries_the_filter_orientation(harness_factory, world_frame
     assert len(h.imus) == len(stream)
 
 
+@pytest.mark.dds
 def test_diagnostics_report_counts_and_stale_input(harness_factory) -> None:
     """After a stream stops: a stale-input WARN with the counts, and the filter status of the
     estimator's final state (an offline estimator fed the same stream, as printed)."""
@@ -481,13 +340,14 @@ def test_readme_parameter_table_is_current() -> None:
         "regenerate: python -m attitude_estimator.ros.node_parameters --table")
 
 
+@pytest.mark.dds
 def test_params_file_loads_and_descriptors_carry_ranges(rclpy_context, tmp_path) -> None:
     """--params-file with the shipped YAML (one value changed) is applied at start-up."""
     text = (ROOT / "config" / "attitude_estimator.yaml").read_text()
     changed = tmp_path / "p.yaml"
     changed.write_text(text.replace("publish_decimation: 1", "publish_decimation: 4"))
     node = AttitudeEstimatorNode(
-        namespace=f"/t{next(_counter)}",
+        namespace=fresh_namespace(),
         cli_args=["--ros-args", "--params-file", str(changed)])
     try:
         assert node.get_parameter("publish_decimation").value == 4
@@ -501,7 +361,8 @@ def test_params_file_loads_and_descriptors_carry_ranges(rclpy_context, tmp_path)
         node.destroy_node()
 
 
+@pytest.mark.dds
 def test_invalid_initial_parameters_raise(rclpy_context) -> None:
     with pytest.raises(ValueError, match="min_accel"):
-        AttitudeEstimatorNode(namespace=f"/t{next(_counter)}", parameter_overrides=[
+        AttitudeEstimatorNode(namespace=fresh_namespace(), parameter_overrides=[
             Parameter("min_accel", value=45.0), Parameter("max_accel", value=40.0)])

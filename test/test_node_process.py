@@ -19,9 +19,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import spin_until
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import QuaternionStamped
+from helpers.dds import spin_until
+from helpers.node_harness import (
+    STEP_NS,
+    T0_NS,
+    Sample,
+    imu_message,
+    inclination_deg,
+    is_unit_finite,
+    magnetic_field,
+    stamp_ns,
+    xyzw_to_wxyz,
+)
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -29,16 +40,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
-from test_node import (
-    STEP_NS,
-    T0_NS,
-    Sample,
-    imu_message,
-    inclination_deg,
-    is_unit_finite,
-    stamp_ns,
-    xyzw_to_wxyz,
-)
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
@@ -150,6 +151,7 @@ def grid(start_ns: int, seconds: float, rate_hz: int = 200, **kwargs) -> list[Sa
     return [Sample(start_ns + i * step, **kwargs) for i in range(round(seconds * rate_hz))]
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_console_script_on_graph_processes_stream_and_exits_0(run_estimator, sig) -> None:
     namespace = f"/proc{next(_counter)}"
@@ -178,6 +180,7 @@ def test_console_script_on_graph_processes_stream_and_exits_0(run_estimator, sig
     assert "Traceback" not in process.stderr, process.stderr
 
 
+@pytest.mark.dds
 def test_invalid_parameters_exit_1_with_reason(tmp_path) -> None:
     process = EstimatorProcess(
         ["--ros-args", "-p", "min_accel:=45.0", "-p", "max_accel:=40.0"], tmp_path)
@@ -185,6 +188,7 @@ def test_invalid_parameters_exit_1_with_reason(tmp_path) -> None:
     assert "min_accel" in process.stderr and "Traceback" not in process.stderr
 
 
+@pytest.mark.dds
 def test_black_box_turn_then_garbage_then_recovery(run_estimator) -> None:
     """The issue's acceptance scenario, with the console script started without arguments."""
     process, peer = run_estimator([])
@@ -248,6 +252,7 @@ SIM_T0_NS = 5_000 * 1_000_000_000
 clock the node used."""
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize(("when", "clock"), [("at_start", False), ("at_start", True),
                                              ("at_runtime", False), ("at_runtime", True)],
                          ids=["at_start-no_clock", "at_start-clock", "at_runtime-no_clock",
@@ -324,6 +329,7 @@ def test_diagnostics_keep_coming_with_use_sim_time(run_estimator, when: str, clo
     assert process.stop(signal.SIGINT) == 0, process.stderr
 
 
+@pytest.mark.dds
 def test_black_box_heading_from_imu_mag_and_no_wait_without_it(run_estimator) -> None:
     """Issue 12's black-box target, the console script with its defaults (use_mag on):
     with no imu/mag publisher on the graph, the first /attitude comes within 1 s of the first
@@ -331,7 +337,6 @@ def test_black_box_heading_from_imu_mag_and_no_wait_without_it(run_estimator) ->
     heading of 30° on imu/mag (100 Hz beside the 200 Hz IMU) brings /attitude's yaw within 2°
     of 30° after 5 s."""
     from sensor_msgs.msg import MagneticField
-    from test_drop_in import magnetic_field
 
     namespace = f"/mag{next(_counter)}"
     process, peer = run_estimator(["--ros-args", "-r", f"__ns:={namespace}"], namespace)

@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+pytestmark = pytest.mark.xdist_group("colcon")  # one colcon build (module fixture) per run
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
@@ -46,6 +48,7 @@ def _third_party_imports(paths: list[Path]) -> set[str]:
     stdlib = set(sys.stdlib_module_names) | {"__future__"}
     local = {"attitude_estimator", "imu_source", "soak", "benchmark", "tune_core"}  # bench/
     local |= {path.stem for path in paths}  # the scanned files' own modules (conftest, …)
+    local |= {path.parent.name for path in paths if path.name == "__init__.py"}  # helpers
     names = set()
     for path in paths:
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
@@ -82,7 +85,7 @@ def test_package_xml_lists_every_dependency_exec_or_test():
     for module in package:
         key = _rosdep_key(module)
         assert key in (exec_ | test if module in OPTIONAL else exec_), (module, key)
-    for module in _third_party_imports(list((ROOT / "test").glob("*.py"))):
+    for module in _third_party_imports(list((ROOT / "test").rglob("*.py"))):
         key = _rosdep_key(module)
         assert key in exec_ | test, (module, key)
     assert not exec_ & test
@@ -111,6 +114,7 @@ def _requirement_closure(requirements: list[str]) -> set[str]:
     return seen
 
 
+@pytest.mark.ros
 def test_node_start_up_imports_only_what_setup_py_declares():
     """What the console script imports at start-up: no offline-tool package, and every
     distribution it comes from is an install_requires of setup.py (or one of theirs), so
@@ -145,8 +149,9 @@ def colcon_install(tmp_path_factory) -> Path:
     src = work / "src" / "attitude_estimator"
     shutil.copytree(
         ROOT, src,
-        ignore=shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__",
-                                      "*.egg-info", ".pytest_cache", ".hypothesis", "bags", "out"),
+        ignore=shutil.ignore_patterns(".venv", ".venv-py312", ".git", "build", "install", "log",
+                                      "__pycache__", "*.egg-info", ".pytest_cache", ".hypothesis",
+                                      "bags", "out"),
     )
     env = dict(os.environ, AMENT_PREFIX_PATH=str(BIN.parent))
     result = subprocess.run(
@@ -158,6 +163,8 @@ def colcon_install(tmp_path_factory) -> Path:
     return work / "install"
 
 
+@pytest.mark.slow
+@pytest.mark.ros
 def test_colcon_build_gives_the_ros2_run_layout(colcon_install: Path):
     prefix = colcon_install / "attitude_estimator"
     executable = prefix / "lib" / "attitude_estimator" / "attitude_estimator"
@@ -173,6 +180,7 @@ def test_colcon_build_gives_the_ros2_run_layout(colcon_install: Path):
     assert (colcon_install / "setup.bash").is_file()
 
 
+@pytest.mark.ros
 def test_sourced_workspace_resolves_the_package(colcon_install: Path):
     """After `source install/setup.bash`, ament_index finds the package and its executable,
     and Python imports it from the install space (what `ros2 run` relies on)."""
@@ -194,3 +202,17 @@ def test_sourced_workspace_resolves_the_package(colcon_install: Path):
     assert Path(prefix) == colcon_install / "attitude_estimator"
     assert Path(share) == colcon_install / "attitude_estimator" / "share" / "attitude_estimator"
     assert str(colcon_install) in module
+
+
+def test_pre_commit_runs_the_pinned_ruff_and_the_yaml_and_xml_checks() -> None:
+    """.pre-commit-config.yaml: ruff at the rev of requirements-dev.txt's pin (the same rules
+    as .venv/bin/ruff), check-yaml and check-xml, every rev pinned to a release tag."""
+    config = yaml.safe_load((ROOT / ".pre-commit-config.yaml").read_text())
+    pins = dict(line.split("#")[0].strip().split("==") for line in
+                (ROOT / "requirements-dev.txt").read_text().splitlines()
+                if "==" in line.split("#")[0])
+    repos = {r["repo"].rsplit("/", 1)[-1]: r for r in config["repos"]}
+    assert repos["ruff-pre-commit"]["rev"] == f"v{pins['ruff']}"
+    hooks = {h["id"] for r in config["repos"] for h in r["hooks"]}
+    assert {"ruff-check", "check-yaml", "check-xml"} <= hooks
+    assert all(re.fullmatch(r"v\d+\.\d+\.\d+", r["rev"]) for r in config["repos"])

@@ -4,13 +4,11 @@ our sample-timing convention, and evaluate's --param applies to every filter."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_evaluate import ROS_FREE, synthetic_recording
+from helpers.evaluate_cli import TRIAL, evaluate, synthetic_recording
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.batch import estimate_batch
@@ -120,7 +118,6 @@ def test_param_applies_to_every_filter(tmp_path: Path) -> None:
     """--param gyro_latency / gyro_sampling change the peers' scores too, as they change ours."""
     pytest.importorskip("vqf")
     import h5py
-    from test_evaluate import TRIAL
 
     clip = tmp_path / "clip.hdf5"
     with h5py.File(TRIAL, "r") as src, h5py.File(clip, "w") as dst:
@@ -130,9 +127,7 @@ def test_param_applies_to_every_filter(tmp_path: Path) -> None:
     scores = {}
     for label, extra in {"default": [], "latency": ["--param", "gyro_latency=0.0"],
                          "sampling": ["--param", "gyro_sampling=interval_mean"]}.items():
-        result = subprocess.run([sys.executable, "-c", ROS_FREE, str(clip), "--compare", "vqf",
-                                 "--json", str(tmp_path / f"{label}.json"), *extra],
-                                cwd=REPO, capture_output=True, text=True, timeout=600)
+        result = evaluate(clip, "--compare", "vqf", "--json", tmp_path / f"{label}.json", *extra)
         assert result.returncode == 0, result.stderr
         document = json.loads((tmp_path / f"{label}.json").read_text())
         entry = document["trials"]["clip"]

@@ -4,21 +4,21 @@ read directly gives what its converted bag gives."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.cli import run_main
+from helpers.paths import DATASETS
 from pyulog import ULog
 
 from attitude_estimator.core import quaternion as quat
-from attitude_estimator.data import px4
+from attitude_estimator.data import convert, px4
 from attitude_estimator.data.bags import load_bag
 from attitude_estimator.data.px4 import load_px4
 from attitude_estimator.data.recording import LoadError
+from attitude_estimator.evaluation import evaluate
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / "bags"
@@ -61,10 +61,7 @@ def test_evaluate_reads_a_ulg_like_its_bag(tmp_path: Path) -> None:
     scores = {}
     for label, path in (("log", LOGS / "sample_log_small.ulg"),
                         ("bag", BAGS / "px4_sample_log_small")):
-        result = subprocess.run(
-            [sys.executable, "-m", "attitude_estimator.evaluation.evaluate", str(path),
-             "--json", str(tmp_path / f"{label}.json")],
-            cwd=REPO, capture_output=True, text=True, timeout=300)
+        result = run_main(evaluate.main, path, "--json", tmp_path / f"{label}.json")
         assert result.returncode == 0, result.stderr
         (entry,) = json.loads((tmp_path / f"{label}.json").read_text())["trials"].values()
         scores[label] = {k: v for k, v in entry.items() if k not in ("source", "reference")}
@@ -236,10 +233,8 @@ def test_evaluate_and_convert_print_the_truncation_warning(tmp_path: Path) -> No
     cut = tmp_path / "cut.ulg"
     cut.write_bytes(data[: len(data) // 2])
     n = len(load_px4(cut))
-    for module, args in (("attitude_estimator.evaluation.evaluate", [str(cut)]),
-                         ("attitude_estimator.data.convert", [str(cut), str(tmp_path / "b")])):
-        result = subprocess.run([sys.executable, "-m", module, *args], cwd=REPO,
-                                capture_output=True, text=True, timeout=300)
+    for main, args in ((evaluate.main, [cut]), (convert.main, [cut, tmp_path / "b"])):
+        result = run_main(main, *args)
         assert result.returncode == 0, result.stderr
         (line,) = [x for x in result.stderr.splitlines() if x.strip()]
         assert "warning" in line and "truncated" in line and f"read {n} IMU samples" in line

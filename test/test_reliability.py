@@ -20,9 +20,9 @@ import math
 
 import pytest
 import rclpy
-from conftest import spin_until
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
+from helpers.dds import spin_until
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from rclpy.executors import SingleThreadedExecutor
@@ -391,6 +391,7 @@ def check_node_counts(node: object, sent: int) -> None:
         assert c[outcome] == n
 
 
+@pytest.mark.dds
 @settings(max_examples=120, deadline=None, suppress_health_check=[
     HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(specs=st.lists(imu_spec(), max_size=40))
@@ -469,6 +470,7 @@ dds_message = st.fixed_dictionaries({
 })
 
 
+@pytest.mark.dds
 @settings(max_examples=6, deadline=None, suppress_health_check=[
     HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(messages=st.lists(dds_message, min_size=1, max_size=30))

@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from geometry_msgs.msg import QuaternionStamped
+from helpers.cli import on_terminal, run_main
+from helpers.user_bags import write_user_bag
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -31,7 +33,7 @@ from attitude_estimator.data.estimates_csv import read_estimates
 from attitude_estimator.data.ros_convention import quaternion_from_ros, stamp_to_nanoseconds
 from attitude_estimator.evaluation import metrics, trial
 from attitude_estimator.evaluation.bag_summary import summarise
-from attitude_estimator.ros import replay
+from attitude_estimator.ros import capture, replay
 from attitude_estimator.ros.node import AttitudeEstimatorNode
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,6 +139,7 @@ def live(rclpy_context: object) -> Live:
 BUNDLED = ["px4_sample_log_small", "px4_sample_appended_multiple", "broad_09_breaks_clip"]
 
 
+@pytest.mark.dds
 @pytest.mark.parametrize("name", BUNDLED)
 def test_live_replay_equals_offline_batch_and_evaluate(live: Live, name: str) -> None:
     bag = BAGS / name
@@ -171,6 +174,7 @@ def test_live_replay_equals_offline_batch_and_evaluate(live: Live, name: str) ->
               f"{live_scores.pitch_rms_deg:.3f} deg")
 
 
+@pytest.mark.dds
 def test_loop_replay_resets_once_per_restart(live: Live) -> None:
     bag = BAGS / "px4_sample_log_small"
     rec = load_bag(bag)
@@ -194,6 +198,7 @@ def test_loop_replay_resets_once_per_restart(live: Live) -> None:
     assert np.count_nonzero(np.diff(ns) < 0) == passes - 1  # the same stamps again
 
 
+@pytest.mark.dds
 def test_start_and_duration_select_a_window(live: Live) -> None:
     bag = BAGS / "px4_sample_log_small"
     ns = load_bag(bag).stamps_ns
@@ -206,6 +211,7 @@ def test_start_and_duration_select_a_window(live: Live) -> None:
     assert out_ns[0] >= lo and len(out_ns) == expected
 
 
+@pytest.mark.dds
 def test_replay_cli_and_capture_in_subprocesses(live: Live, tmp_path: Path) -> None:
     """`python -m ...replay` and `...capture` as a user runs them, against the in-process node."""
     bag = BAGS / "px4_sample_appended_multiple"
@@ -237,6 +243,7 @@ def test_replay_cli_and_capture_in_subprocesses(live: Live, tmp_path: Path) -> N
     assert cli.returncode == 0 and cli.stdout.strip() == text
 
 
+@pytest.mark.dds
 def test_capture_records_the_inputs_into_a_bag_the_tools_read(rclpy_context: object,
                                                               tmp_path: Path) -> None:
     """`capture BAG --topics imu/data_raw imu/mag attitude` beside the running node: the bag
@@ -275,6 +282,7 @@ def test_capture_records_the_inputs_into_a_bag_the_tools_read(rclpy_context: obj
     assert len(captured.reference_stamps_ns) == published
 
 
+@pytest.mark.dds
 def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -> None:
     cut = tmp_path / "cut"
     cut.mkdir()
@@ -290,8 +298,11 @@ def test_replay_cli_errors_are_one_line(rclpy_context: object, tmp_path: Path) -
         ([str(BAGS / "px4_sample_log_small"), "--imu-topic", "/imu/mag"], "not a Imu"),
     ]
     for args, text in cases:
-        result = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.replay", *args],
-                                capture_output=True, text=True, timeout=60)
+        if "no subscriber" in text:  # past the bag checks, into ROS: its own process
+            result = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.replay",
+                                     *args], capture_output=True, text=True, timeout=60)
+        else:  # refused before rclpy starts: in-process
+            result = run_main(replay.main, *args)
         assert result.returncode == 1, (args, result.stderr)
         assert "Traceback" not in result.stderr
         assert text in result.stderr
@@ -311,8 +322,7 @@ def test_capture_cli_errors_are_one_line(tmp_path: Path) -> None:
         ([str(tmp_path / "x.csv"), "--topics", "imu/mag"], "into a bag"),
     ]
     for args, text in cases:
-        result = subprocess.run([sys.executable, "-m", "attitude_estimator.ros.capture", *args],
-                                capture_output=True, text=True, timeout=60)
+        result = run_main(capture.main, *args)  # refused before rclpy starts: in-process
         assert result.returncode == 1, (args, result.stderr)
         assert "Traceback" not in result.stderr and text in result.stderr
         assert result.stderr.startswith("capture: error:")
@@ -330,12 +340,12 @@ def test_message_types_from_a_bag_only_import_ros_message_modules():
             replay.message_class(bad)
 
 
+@pytest.mark.dds
 def test_bag_with_several_imu_topics_replayed_on_the_chosen_one(rclpy_context: object,
                                                                tmp_path: Path) -> None:
     """A bag with two Imu topics (neither the default name): the player needs --imu-topic
     and waits for that topic's subscriber; the node, remapped onto it, estimates what the
     offline batch does."""
-    from test_user_bags import write_user_bag
 
     bag = write_user_bag(tmp_path / "two", raw_topic="/drone/imu_a",
                          reference_topic="/drone/imu_b")
@@ -356,10 +366,9 @@ def test_bag_with_several_imu_topics_replayed_on_the_chosen_one(rclpy_context: o
         session.close()
 
 
+@pytest.mark.dds
 def test_replay_cli_shows_progress_on_a_terminal(rclpy_context: object, tmp_path: Path
                                                  ) -> None:
-    from test_cli import on_terminal
-    from test_user_bags import write_user_bag
 
     bag = write_user_bag(tmp_path / "mavros")
     session = Live(imu_topic="/mavros/imu/data_raw")
@@ -374,6 +383,7 @@ def test_replay_cli_shows_progress_on_a_terminal(rclpy_context: object, tmp_path
         session.close()
 
 
+@pytest.mark.dds
 def test_live_replay_with_the_magnetometer_equals_the_offline_batch(rclpy_context: object
                                                                     ) -> None:
     """With use_mag (the node's default) the node fuses the bag's /imu/mag as the offline

@@ -9,12 +9,10 @@ its RSS grows by less than 5 MB after the warm-up, and it ends within 1° of lev
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
+import pytest
+from soak import run_soak  # bench/ (pythonpath in pyproject.toml)
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
-from soak import run_soak  # noqa: E402
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 
 def test_soak_30_s(rclpy_context, tmp_path) -> None:

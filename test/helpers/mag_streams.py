@@ -6,13 +6,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from conftest import DATASETS
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.estimator import AttitudeEstimator
 from attitude_estimator.core.magnetometer import wrap_angle
 from attitude_estimator.core.outcome import MagOutcome
 from attitude_estimator.core.parameters import STANDARD_GRAVITY, EstimatorParameters
+from helpers.paths import DATASETS
+from helpers.truth import integrate_exponential
 
 G = STANDARD_GRAVITY
 RATE = 400.0
@@ -88,7 +89,7 @@ def truth(t: np.ndarray, rate, step: float = 2.5e-4) -> np.ndarray:
     ``rate(t) -> (N, 3)``, from level and yaw 0, integrated on a ``step`` grid."""
     fine = np.arange(0.0, t[-1] + 2.0 * step, step)
     w = rate(fine)
-    q = quat.integrate_exponential_batch(quat.IDENTITY, 0.5 * (w[:-1] + w[1:]), np.diff(fine))
+    q = integrate_exponential(quat.IDENTITY, 0.5 * (w[:-1] + w[1:]), np.diff(fine))
     q = np.vstack([quat.IDENTITY, q])
     return q[np.clip(np.round(t / step).astype(int), 0, len(fine) - 1)]
 
