@@ -3,6 +3,7 @@ on a terminal only, one-line errors (ROS-free commands; replay's bar is in test_
 
 from __future__ import annotations
 
+import importlib
 import re
 import subprocess
 import sys
@@ -20,12 +21,21 @@ MODULES = ["attitude_estimator.evaluation.evaluate", "attitude_estimator.data.co
            "attitude_estimator.evaluation.mag_calibration"]
 
 
-@pytest.mark.parametrize("command", [*MODULES, "scripts/demo", "scripts/setup", "scripts/isolated"])
+IN_PROCESS = MODULES[:4]
+"""Commands whose --help runs through ``main(argv)``: each runs as a process elsewhere (the
+progress bars below, test_replay.py); mag_calibration's process is its --help here."""
+
+
+@pytest.mark.parametrize("command", [*MODULES, "scripts/demo", "scripts/setup", "scripts/isolated",
+                                     "scripts/test"])
 def test_help_with_an_example(command: str) -> None:
-    args = [str(REPO / command)] if command.startswith("scripts/") else [
-        sys.executable, "-m", command]
-    result = subprocess.run([*args, "--help"], cwd=REPO, capture_output=True, text=True,
-                            timeout=60)
+    if command in IN_PROCESS:
+        result = run_main(importlib.import_module(command).main, "--help")
+    else:
+        args = [str(REPO / command)] if command.startswith("scripts/") else [
+            sys.executable, "-m", command]
+        result = subprocess.run([*args, "--help"], cwd=REPO, capture_output=True, text=True,
+                                timeout=60)
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("usage:") and "example" in result.stdout
     assert result.stderr == ""
