@@ -10,7 +10,9 @@ Markers (registered in ``pyproject.toml``):
   a module importing them at its top, is marked automatically). Where rclpy is missing (the
   ROS-free run under the drone's Python, ``scripts/test``'s second venv) they are deselected,
   and modules that import ROS at their top are not even collected.
-* ``slow`` — takes more than ~10 s on its own (soak, colcon build, long real-time streams).
+* ``slow`` — takes more than ~10 s on its own (soak, colcon build, long real-time streams,
+  whole recordings, the 150-example fuzz runs): ``-m "not dds and not slow"`` is the quickest
+  loop.
 
 DDS isolation: DDS tests run inside the private network namespace that ``scripts/test`` sets up
 (``unshare -n`` + loopback, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``); the ``rclpy_context``

@@ -41,6 +41,7 @@ def test_help_with_an_example(command: str) -> None:
     assert result.stderr == ""
 
 
+@pytest.mark.slow
 def test_demo_refuses_bad_arguments_in_one_line(tmp_path: Path) -> None:
     """Checked before anything starts: a missing bag, not a bag, an unknown option."""
     for args, words in (([str(tmp_path / "missing_bag")], "no such bag"),
@@ -57,6 +58,7 @@ def test_demo_refuses_bad_arguments_in_one_line(tmp_path: Path) -> None:
         assert "Traceback" not in result.stderr
 
 
+@pytest.mark.slow
 def test_progress_bars_on_a_terminal_only(tmp_path: Path) -> None:
     trial = DATASETS / "px4" / "sample_appended_multiple.ulg"
     (tmp_path / "est").mkdir()
@@ -105,6 +107,7 @@ def test_summarise_refuses_estimates_of_another_bag(tmp_path: Path) -> None:
     assert not (tmp_path / "missing").exists() and not (tmp_path / "p.png").exists()
 
 
+@pytest.mark.slow
 def test_summarise_plot_shows_the_error_over_time(tmp_path: Path) -> None:
     """The figure of capture --summarise --plot (and the demo): error panel with the motion
     phases shaded, then roll and pitch."""
@@ -131,6 +134,7 @@ def test_summarise_plot_shows_the_error_over_time(tmp_path: Path) -> None:
     assert image.shape[0] > 600
 
 
+@pytest.mark.slow
 def test_summarise_shows_heading_when_the_bag_has_a_magnetometer(tmp_path: Path) -> None:
     """9D (the bag carries /imu/mag, the estimate used it): yaw beside the reference's, BROAD's
     heading and total RMSE, and a heading-error and a yaw panel in the figure."""

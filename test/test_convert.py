@@ -246,6 +246,7 @@ def test_readme_has_a_command_for_every_bundled_bag() -> None:
     assert sorted(readme_commands()) == BUNDLED
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BUNDLED)
 def test_bundled_bag_is_what_the_readme_command_makes(tmp_path: Path, name: str) -> None:
     args = readme_commands()[name]
@@ -257,6 +258,7 @@ def test_bundled_bag_is_what_the_readme_command_makes(tmp_path: Path, name: str)
     assert len(old[1]) == len(new[1]) and old[1] == new[1]  # message for message
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["broad_09_breaks_clip", "px4_sample_appended_multiple"])
 def test_bag_converted_again_is_the_same_bag(tmp_path: Path, name: str) -> None:
     """A bag read through the registry and written again loses nothing (stamps, covariances,
@@ -283,6 +285,7 @@ def test_bag_clip_keeps_its_stamps(tmp_path: Path) -> None:
                       "/imu/mag": mag_inside.sum()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bag", sorted(p.name for p in BAGS.iterdir() if p.is_dir()))
 def test_bundled_bags_pass_the_official_mcap_reader(bag: str) -> None:
     """What rosbag2's MCAP plugin checks: profile, encodings, QoS metadata, CRCs, counts."""

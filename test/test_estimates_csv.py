@@ -75,6 +75,7 @@ def _capture_like(path: Path, stamps_ns: np.ndarray, q: np.ndarray) -> None:
             writer.write(*nanoseconds_to_stamp(t), tuple(row))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["px4_sample_log_small", "broad_09_breaks_clip"])
 def test_summary_of_exact_estimates_scores_like_evaluate(tmp_path: Path, name: str) -> None:
     rec = load_bag(BAGS / name)

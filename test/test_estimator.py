@@ -63,6 +63,7 @@ def _tilt_deg(q) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- accuracy
+@pytest.mark.slow
 @pytest.mark.parametrize(("trial", "limit"), [
     ("05_undisturbed_slow_rotation_with_breaks_B", 0.40),  # reaches 0.33° (VQF 0.35°)
     ("07_undisturbed_fast_rotation_B", 0.60),              # reaches 0.49° (VQF 1.02°)
@@ -76,6 +77,7 @@ def test_broad_accuracy_regression(trial: str, limit: float) -> None:
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_broad_covariance_consistency() -> None:
     _, (rec, res) = _broad_rmse("09_undisturbed_fast_rotation_with_breaks_B")
     nees = _inclination_nees(res.quaternions, res.covariances, rec.reference, rec.movement)
@@ -473,6 +475,7 @@ def test_upside_down_start_realigns_after_turning_over() -> None:
     assert recovered_at < params.realign_time + 2.0 / params.correction_rate + 0.01
 
 
+@pytest.mark.slow
 def test_no_realignment_on_real_fast_motion() -> None:
     rec = load_broad(BROAD / "07_undisturbed_fast_rotation_B.hdf5")
     est = AttitudeEstimator()

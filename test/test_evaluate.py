@@ -133,6 +133,7 @@ def clip_mag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_9d_columns_with_a_magnetometer_and_none_with_use_mag_false(clip_mag: Path,
                                                                     tmp_path: Path) -> None:
     pytest.importorskip("vqf")
@@ -284,6 +285,7 @@ def _without_timing(document: dict) -> dict:
     return document
 
 
+@pytest.mark.slow
 def test_jobs_give_exactly_the_serial_result(clip: Path, tmp_path: Path) -> None:
     """--jobs 2 (worker processes): the same table, JSON and estimates, byte for byte."""
     bags = REPO / "bags"

@@ -24,6 +24,7 @@ from sensor_msgs.msg import Imu
 pytestmark = [pytest.mark.dds]
 
 
+@pytest.mark.slow
 def test_imu_stops_for_10_s_and_resumes(rig: Rig) -> None:
     rig.start_node()
     clock = Clock()

@@ -48,6 +48,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     return run_main(mag_calibration.main, *args)
 
 
+@pytest.mark.slow
 def test_cli_on_a_calibrated_broad_trial_and_refusals() -> None:
     """BROAD's magnetometer is calibrated: the fit finds < 1 µT of offset and Earth's field;
     a translation trial (hardly any rotation) and a magnet on the sensor are refused."""

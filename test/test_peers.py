@@ -114,6 +114,7 @@ def test_treatment_follows_the_parameters_and_is_described() -> None:
         Treatment(0.0, "sometimes")
 
 
+@pytest.mark.slow
 def test_param_applies_to_every_filter(tmp_path: Path) -> None:
     """--param gyro_latency / gyro_sampling change the peers' scores too, as they change ours."""
     pytest.importorskip("vqf")

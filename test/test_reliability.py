@@ -136,6 +136,7 @@ def run_stream(est: AttitudeEstimator, samples: list) -> float:
     return latest + 1.0 / RATE_HZ
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("use_ekf", [True, False])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(samples=st.lists(malformed_sample, max_size=60))
@@ -152,6 +153,7 @@ def test_malformed_stream_keeps_invariants_and_recovers(use_ekf: bool, samples: 
     assert sum(est.counts.values()) == len(samples) + int(2.0 * RATE_HZ)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("use_ekf", [True, False])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(samples=st.lists(sample, max_size=60))
@@ -170,6 +172,7 @@ def test_fuzzed_stream_keeps_invariants_and_recovers(use_ekf: bool, samples: lis
     assert sum(est.counts.values()) == len(samples) + int(2.0 * RATE_HZ)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(bad=st.lists(st.tuples(st.integers(0, 5), absurd), min_size=1, max_size=40))
 def test_alternating_good_and_bad_samples(bad: list) -> None:

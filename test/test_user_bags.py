@@ -68,6 +68,7 @@ def test_any_orientation_topic_is_a_reference(tmp_path: Path, msgtype: str) -> N
     assert load_bag(bag).reference is None  # no default reference topic in this bag
 
 
+@pytest.mark.slow
 def test_evaluate_on_the_mavros_bag_equals_the_log(mavros_bag: Path, tmp_path: Path) -> None:
     """Same samples → same lag, same scores; the lag is removed (Imu orientation: an
     estimate) and printed."""
