@@ -247,6 +247,9 @@ def test_black_box_turn_then_garbage_then_recovery(run_estimator) -> None:
     assert "Traceback" not in process.stderr
 
 
+PROBES = 5
+"""IMU messages sent one at a time before the stream (the no-wait test)."""
+
 SIM_T0_NS = 5_000 * 1_000_000_000
 """Origin of the simulated /clock, far from the wall clock (~1.7e9 s): a stamp tells which
 clock the node used."""
@@ -332,25 +335,38 @@ def test_diagnostics_keep_coming_with_use_sim_time(run_estimator, when: str, clo
 @pytest.mark.dds
 def test_black_box_heading_from_imu_mag_and_no_wait_without_it(run_estimator) -> None:
     """Issue 12's black-box target, the console script with its defaults (use_mag on):
-    with no imu/mag publisher on the graph, the first /attitude comes within 1 s of the first
-    IMU message (the node never waits for a magnetometer); then, level and still, a field for a
-    heading of 30° on imu/mag (100 Hz beside the 200 Hz IMU) brings /attitude's yaw within 2°
-    of 30° after 5 s."""
+    with no imu/mag publisher on the graph, each of the first IMU messages sent alone gets its
+    /attitude, the quickest within 1 s (the node never waits for a magnetometer); then, level
+    and still, a field for a heading of 30° on imu/mag (100 Hz beside the 200 Hz IMU) brings
+    /attitude's yaw within 2° of 30° after 5 s."""
     from sensor_msgs.msg import MagneticField
 
     namespace = f"/mag{next(_counter)}"
     process, peer = run_estimator(["--ros-args", "-r", f"__ns:={namespace}"], namespace)
     mag_topic = peer.node.resolve_topic_name("imu/mag")
     assert peer.node.count_publishers(mag_topic) == 0
-    arrivals: list[float] = []
-    peer.node.create_subscription(QuaternionStamped, "attitude",
-                                  lambda _: arrivals.append(time.monotonic()),
-                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    arrivals: dict[int, float] = {}  # stamp -> when its /attitude arrived
+    peer.node.create_subscription(
+        QuaternionStamped, "attitude",
+        lambda m: arrivals.setdefault(stamp_ns(m), time.monotonic()),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     first = grid(T0_NS, 1.0)
-    sent_at = time.monotonic()
-    peer.send_paced(first, 200)
+    # The first samples one at a time, each sent once the one before was answered: every one
+    # gets its /attitude with nothing sent after it (the node waits for no magnetometer and no
+    # later sample), and the quickest answer comes within 1 s of its input (a loaded host can
+    # hold one answer back for a second, not every one of them).
+    latencies = []
+    for s in first[:PROBES]:
+        sent_at = time.monotonic()
+        peer.publisher.publish(imu_message(s))
+        assert peer.wait_for_stamp(s.stamp_ns, 30.0), f"no /attitude for {s.stamp_ns} alone"
+        assert spin_until(peer.executor, lambda s=s: s.stamp_ns in arrivals, 5.0)
+        latencies.append(arrivals[s.stamp_ns] - sent_at)
+    print(f"first /attitude {latencies[0] * 1e3:.1f} ms after its IMU message; quickest of "
+          f"{PROBES} lone samples {min(latencies) * 1e3:.1f} ms")
+    assert min(latencies) < 1.0, latencies
+    peer.send_paced(first[PROBES:], 200)
     assert peer.wait_for_stamp(first[-1].stamp_ns)
-    assert arrivals and arrivals[0] - sent_at < 1.0, arrivals[:1]
 
     mag = peer.node.create_publisher(MagneticField, "imu/mag", QoSProfile(
         depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
