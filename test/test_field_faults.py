@@ -117,12 +117,13 @@ def test_two_imus_on_one_topic_lock_onto_the_first(rig: Rig) -> None:
     b = (second, rotated_imu(b_frame, Clock(5 * 1_000_000_000)))  # simulated time from 5 s
     interleave(rig, 3.0, [a, b])
     status = wait_level(rig, ERROR, b_frame)
-    values = {kv.key: kv.value for kv in status.values}
-    print(f"two sources: {status.message!r}; other_source {values['rejected: other_source']}")
+    print(f"two sources: {status.message!r}")
     assert rig.frame_id in status.message
-    # best effort on a loaded host loses some (a CI run once delivered 86 %): most of A's
-    # arrived, and each of them was rejected as other_source, for no other reason
-    assert int(values["rejected: other_source"]) >= 0.5 * 3.0 * RATE_HZ
+    # Statuses lag by up to a period, more on a loaded host (two CPU burners: the first ERROR
+    # counted 29), whose best effort also loses some (a CI run once delivered 86 %): most of
+    # B's arrived, and each of them was rejected as other_source, for no other reason
+    values = rig.wait_diagnostics(
+        lambda v: int(v["rejected: other_source"]) >= 0.5 * 3.0 * RATE_HZ)
     assert int(values["rejected"]) == int(values["rejected: other_source"])
     assert int(values["time resets (backward jump)"]) == resets
     assert int(values["re-initialised after gap"]) == gaps
