@@ -3,19 +3,16 @@ on a terminal only, one-line errors (ROS-free commands; replay's bar is in test_
 
 from __future__ import annotations
 
-import fcntl
-import os
-import pty
+import importlib
 import re
-import struct
 import subprocess
 import sys
-import termios
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.cli import on_terminal, run_main
+from helpers.paths import DATASETS
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / "bags"
@@ -24,38 +21,27 @@ MODULES = ["attitude_estimator.evaluation.evaluate", "attitude_estimator.data.co
            "attitude_estimator.evaluation.mag_calibration"]
 
 
-def on_terminal(args: list[str], timeout: float = 300) -> tuple[int, str]:
-    """Run ``args`` with stderr on a pseudo-terminal; (exit status, what stderr showed)."""
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # 24×120
-    with subprocess.Popen(args, cwd=REPO, stdin=subprocess.DEVNULL,
-                          stdout=subprocess.DEVNULL, stderr=slave) as process:
-        os.close(slave)
-        chunks = []
-        while True:
-            try:
-                data = os.read(master, 65536)
-            except OSError:  # EIO: the terminal's other end closed
-                break
-            if not data:
-                break
-            chunks.append(data)
-        status = process.wait(timeout=timeout)
-    os.close(master)
-    return status, b"".join(chunks).decode(errors="replace")
+IN_PROCESS = MODULES[:4]
+"""Commands whose --help runs through ``main(argv)``: each runs as a process elsewhere (the
+progress bars below, test_replay.py); mag_calibration's process is its --help here."""
 
 
-@pytest.mark.parametrize("command", [*MODULES, "scripts/demo", "scripts/setup", "scripts/isolated"])
+@pytest.mark.parametrize("command", [*MODULES, "scripts/demo", "scripts/setup", "scripts/isolated",
+                                     "scripts/test"])
 def test_help_with_an_example(command: str) -> None:
-    args = [str(REPO / command)] if command.startswith("scripts/") else [
-        sys.executable, "-m", command]
-    result = subprocess.run([*args, "--help"], cwd=REPO, capture_output=True, text=True,
-                            timeout=60)
+    if command in IN_PROCESS:
+        result = run_main(importlib.import_module(command).main, "--help")
+    else:
+        args = [str(REPO / command)] if command.startswith("scripts/") else [
+            sys.executable, "-m", command]
+        result = subprocess.run([*args, "--help"], cwd=REPO, capture_output=True, text=True,
+                                timeout=60)
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("usage:") and "example" in result.stdout
     assert result.stderr == ""
 
 
+@pytest.mark.slow
 def test_demo_refuses_bad_arguments_in_one_line(tmp_path: Path) -> None:
     """Checked before anything starts: a missing bag, not a bag, an unknown option."""
     for args, words in (([str(tmp_path / "missing_bag")], "no such bag"),
@@ -72,6 +58,7 @@ def test_demo_refuses_bad_arguments_in_one_line(tmp_path: Path) -> None:
         assert "Traceback" not in result.stderr
 
 
+@pytest.mark.slow
 def test_progress_bars_on_a_terminal_only(tmp_path: Path) -> None:
     trial = DATASETS / "px4" / "sample_appended_multiple.ulg"
     (tmp_path / "est").mkdir()
@@ -99,6 +86,7 @@ def test_summarise_refuses_estimates_of_another_bag(tmp_path: Path) -> None:
     from attitude_estimator.data.estimates_csv import EstimatesWriter
     from attitude_estimator.data.loaders import load_file
     from attitude_estimator.data.ros_convention import nanoseconds_to_stamp
+    from attitude_estimator.ros import capture  # ROS-free until it captures
 
     rec = load_file(BAGS / "px4_sample_log_small")
     csv = tmp_path / "other.csv"
@@ -110,8 +98,7 @@ def test_summarise_refuses_estimates_of_another_bag(tmp_path: Path) -> None:
                         ([str(csv), "--summarise", str(BAGS / "px4_sample_log_small"),
                           "--plot", str(tmp_path / "missing" / "p.png")], "no such folder"),
                         ([str(csv), "--plot", str(tmp_path / "p.png")], "--summarise")):
-        result = subprocess.run([sys.executable, "-m", MODULES[3], *args], cwd=REPO,
-                                capture_output=True, text=True, timeout=120)
+        result = run_main(capture.main, *args)  # in-process; its process: progress test
         assert result.returncode in (1, 2), result.stderr
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert words in lines[-1] and "Traceback" not in result.stderr, result.stderr
@@ -120,6 +107,7 @@ def test_summarise_refuses_estimates_of_another_bag(tmp_path: Path) -> None:
     assert not (tmp_path / "missing").exists() and not (tmp_path / "p.png").exists()
 
 
+@pytest.mark.slow
 def test_summarise_plot_shows_the_error_over_time(tmp_path: Path) -> None:
     """The figure of capture --summarise --plot (and the demo): error panel with the motion
     phases shaded, then roll and pitch."""
@@ -146,6 +134,7 @@ def test_summarise_plot_shows_the_error_over_time(tmp_path: Path) -> None:
     assert image.shape[0] > 600
 
 
+@pytest.mark.slow
 def test_summarise_shows_heading_when_the_bag_has_a_magnetometer(tmp_path: Path) -> None:
     """9D (the bag carries /imu/mag, the estimate used it): yaw beside the reference's, BROAD's
     heading and total RMSE, and a heading-error and a yaw panel in the figure."""

@@ -12,7 +12,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.cli import run_main
+from helpers.paths import DATASETS
 from pyulog import ULog
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
@@ -46,6 +47,12 @@ def stamp_ns(msg: object) -> int:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
+    """``python -m attitude_estimator.data.convert ARGS`` in-process (``main(argv)``)."""
+    return run_main(convert.main, *args)
+
+
+def run_process(*args: str) -> subprocess.CompletedProcess:
+    """The same as its own process (the command's smoke test)."""
     return subprocess.run(
         [sys.executable, "-m", "attitude_estimator.data.convert", *args],
         capture_output=True, text=True, timeout=120,
@@ -56,7 +63,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 def test_px4_bag_messages_stamps_and_frames(tmp_path: Path, log: str) -> None:
     src = DATA / "px4" / f"{log}.ulg"
     bag = tmp_path / log
-    result = run_cli(str(src), str(bag))
+    # the first log through a real process (`python -m`), the second in-process
+    result = (run_process if log == PX4_LOGS[0] else run_cli)(str(src), str(bag))
     assert result.returncode == 0, result.stderr
     meta = (bag / "metadata.yaml").read_text()
     assert "storage_identifier: mcap" in meta and "version: 9" in meta
@@ -238,6 +246,7 @@ def test_readme_has_a_command_for_every_bundled_bag() -> None:
     assert sorted(readme_commands()) == BUNDLED
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BUNDLED)
 def test_bundled_bag_is_what_the_readme_command_makes(tmp_path: Path, name: str) -> None:
     args = readme_commands()[name]
@@ -249,6 +258,7 @@ def test_bundled_bag_is_what_the_readme_command_makes(tmp_path: Path, name: str)
     assert len(old[1]) == len(new[1]) and old[1] == new[1]  # message for message
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["broad_09_breaks_clip", "px4_sample_appended_multiple"])
 def test_bag_converted_again_is_the_same_bag(tmp_path: Path, name: str) -> None:
     """A bag read through the registry and written again loses nothing (stamps, covariances,
@@ -275,6 +285,7 @@ def test_bag_clip_keeps_its_stamps(tmp_path: Path) -> None:
                       "/imu/mag": mag_inside.sum()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bag", sorted(p.name for p in BAGS.iterdir() if p.is_dir()))
 def test_bundled_bags_pass_the_official_mcap_reader(bag: str) -> None:
     """What rosbag2's MCAP plugin checks: profile, encodings, QoS metadata, CRCs, counts."""

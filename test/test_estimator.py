@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import DATASETS
+from helpers.paths import DATASETS
+from helpers.truth import integrate_exponential
 
 from attitude_estimator.core import quaternion as quat
 from attitude_estimator.core.batch import estimate_batch
@@ -62,6 +63,7 @@ def _tilt_deg(q) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- accuracy
+@pytest.mark.slow
 @pytest.mark.parametrize(("trial", "limit"), [
     ("05_undisturbed_slow_rotation_with_breaks_B", 0.40),  # reaches 0.33° (VQF 0.35°)
     ("07_undisturbed_fast_rotation_B", 0.60),              # reaches 0.49° (VQF 1.02°)
@@ -75,6 +77,7 @@ def test_broad_accuracy_regression(trial: str, limit: float) -> None:
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_broad_covariance_consistency() -> None:
     _, (rec, res) = _broad_rmse("09_undisturbed_fast_rotation_with_breaks_B")
     nees = _inclination_nees(res.quaternions, res.covariances, rec.reference, rec.movement)
@@ -95,7 +98,7 @@ def _synthetic_motion(seed: int, duration: float = 60.0, gyro_density: float = 0
     phase = rng.uniform(0.0, 2.0 * np.pi, (3, 3))
     omega = np.stack([sum(amp[i, j] * np.sin(2 * np.pi * freq[i, j] * t + phase[i, j])
                           for j in range(3)) for i in range(3)], axis=1)
-    q_true = quat.integrate_exponential_batch(quat.IDENTITY, omega, np.full(n, 1.0 / RATE))
+    q_true = integrate_exponential(quat.IDENTITY, omega, np.full(n, 1.0 / RATE))
     accel = quat.rotate(quat.conjugate(q_true), np.array([0.0, 0.0, G]))
     gyro = omega + np.asarray(bias) + rng.normal(0.0, gyro_density * math.sqrt(RATE), (n, 3))
     accel = accel + rng.normal(0.0, accel_density * math.sqrt(RATE), (n, 3))
@@ -472,6 +475,7 @@ def test_upside_down_start_realigns_after_turning_over() -> None:
     assert recovered_at < params.realign_time + 2.0 / params.correction_rate + 0.01
 
 
+@pytest.mark.slow
 def test_no_realignment_on_real_fast_motion() -> None:
     rec = load_broad(BROAD / "07_undisturbed_fast_rotation_B.hdf5")
     est = AttitudeEstimator()

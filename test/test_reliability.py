@@ -20,9 +20,9 @@ import math
 
 import pytest
 import rclpy
-from conftest import spin_until
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
+from helpers.dds import spin_until
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from rclpy.executors import SingleThreadedExecutor
@@ -136,6 +136,7 @@ def run_stream(est: AttitudeEstimator, samples: list) -> float:
     return latest + 1.0 / RATE_HZ
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("use_ekf", [True, False])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(samples=st.lists(malformed_sample, max_size=60))
@@ -152,6 +153,7 @@ def test_malformed_stream_keeps_invariants_and_recovers(use_ekf: bool, samples: 
     assert sum(est.counts.values()) == len(samples) + int(2.0 * RATE_HZ)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("use_ekf", [True, False])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(samples=st.lists(sample, max_size=60))
@@ -170,6 +172,7 @@ def test_fuzzed_stream_keeps_invariants_and_recovers(use_ekf: bool, samples: lis
     assert sum(est.counts.values()) == len(samples) + int(2.0 * RATE_HZ)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(bad=st.lists(st.tuples(st.integers(0, 5), absurd), min_size=1, max_size=40))
 def test_alternating_good_and_bad_samples(bad: list) -> None:
@@ -391,6 +394,7 @@ def check_node_counts(node: object, sent: int) -> None:
         assert c[outcome] == n
 
 
+@pytest.mark.dds
 @settings(max_examples=120, deadline=None, suppress_health_check=[
     HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(specs=st.lists(imu_spec(), max_size=40))
@@ -469,6 +473,7 @@ dds_message = st.fixed_dictionaries({
 })
 
 
+@pytest.mark.dds
 @settings(max_examples=6, deadline=None, suppress_health_check=[
     HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(messages=st.lists(dds_message, min_size=1, max_size=30))
