@@ -102,7 +102,7 @@ def small_inverse(S: NDArray[np.float64]) -> NDArray[np.float64]:
         return np.array([A * u, (c * h - b * i) * u, (b * f - c * e) * u,
                          B * u, (a * i - c * g) * u, (c * d - a * f) * u,
                          C * u, (b * g - a * h) * u, (a * e - b * d) * u]).reshape(3, 3)
-    return np.linalg.inv(S)
+    return np.asarray(np.linalg.inv(S), dtype=np.float64)
 
 
 def _transition_entries(T: Array, sxx: Array, syy: Array, szz: Array, sxy: Array, sxz: Array,
@@ -212,11 +212,12 @@ class GravityEkf:
         None): ``(N, 3, 3)`` rad²."""
         n = len(snaps)
         out = np.full((n, 3, 3), np.nan)
-        idx = [i for i, s in enumerate(snaps) if s is not None]
-        if not idx:
+        given = [(i, s) for i, s in enumerate(snaps) if s is not None]
+        if not given:
             return out
-        P = np.array([snaps[i][0] for i in idx])
-        sums = np.array([snaps[i][1] for i in idx])
+        idx = [i for i, _ in given]
+        P = np.array([s[0] for _, s in given])
+        sums = np.array([s[1] for _, s in given])
         T = sums[:, 0]
         M = transition_matrices(sums)
         Mt = M.transpose(0, 2, 1)
@@ -245,7 +246,7 @@ class GravityEkf:
         self._time += T
         kf = self._kf
         # angle turned ≈ T × RMS rate of the interval's samples
-        turned = T * math.sqrt(motion.gyro_square / motion.count) if motion.count else 0.0
+        turned = T * math.sqrt(motion.gyro_square / motion.samples) if motion.samples else 0.0
         F, Q, M = self._transition(sums, turned)
         kf.x = self._zero_x  # the error state starts at 0 (filterpy never writes x in place)
         kf.P = self.P
@@ -300,7 +301,7 @@ class GravityEkf:
         ``gate_accel_deviation`` (relative): the gravity direction is then skipped (the vector
         mean lets vibration average out)."""
         p = self.params
-        inv_n = 1.0 / motion.count
+        inv_n = 1.0 / motion.samples
         mean_a = math.sqrt((motion.accel_x * inv_n) ** 2 + (motion.accel_y * inv_n) ** 2
                            + (motion.accel_z * inv_n) ** 2)
         return abs(mean_a - p.gravity) / p.gravity > p.gate_accel_deviation

@@ -306,7 +306,7 @@ class AttitudeEstimator:
         over and nothing can correct it, propagate the covariance only; else the next usable
         sample closes the interval."""
         if transition.span >= self._correction_interval and (not self._ekf
-                                                              or self._motion.count == 0):
+                                                              or self._motion.samples == 0):
             self._filter.propagate(transition)
             self._transition = NO_TRANSITION
 
@@ -484,8 +484,8 @@ class AttitudeEstimator:
         rate = self._rate.last
         if not self._rate.mean_of_ends:  # interval means: the interval's mean so far
             m = self._motion
-            if m.count:
-                inv = 1.0 / m.count
+            if m.samples:
+                inv = 1.0 / m.samples
                 rate = (m.gyro_x * inv, m.gyro_y * inv, m.gyro_z * inv)
         return StateNow(self.initialised, self._stamp, self._q, self._bias, rate,
                         self._gate.interval)

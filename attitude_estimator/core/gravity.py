@@ -158,9 +158,9 @@ class ShockEpisodes:
         """Close the episode :data:`QUIET_TIME` after its last shock sample: its response is
         rejected if the velocity change ``v2 = |v|²`` (m²/s²) marks a sustained
         acceleration."""
-        if v2 >= self._sustained_v2:
-            old = self.rejected
-            new = self.episode
+        old = self.rejected
+        new = self.episode
+        if v2 >= self._sustained_v2 and new is not None:
             self.rejected = new if old is None else LowPass(
                 *(u + w for u, w in zip(old, new, strict=True)))
         self.in_episode = False

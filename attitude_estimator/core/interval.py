@@ -56,11 +56,11 @@ def add_step(sums: TransitionSums, q: Quaternion, dt: float) -> TransitionSums:
 class MotionSums(NamedTuple):
     """Raw sensor statistics of the interval (rest detection, gating, gross-error check).
 
-    ``count`` samples; ``gyro_*`` = Σ ω (rad/s) and ``gyro_square`` = Σ |ω|² (rad²/s²),
+    ``samples`` summed; ``gyro_*`` = Σ ω (rad/s) and ``gyro_square`` = Σ |ω|² (rad²/s²),
     ``accel_*`` = Σ a (m/s²) and ``accel_square`` = Σ |a|² (m²/s⁴), sensor frame.
     """
 
-    count: int
+    samples: int
     gyro_x: float
     gyro_y: float
     gyro_z: float
@@ -80,5 +80,5 @@ def add_motion(m: MotionSums, gx: float, gy: float, gz: float, w2: float,
     """``m`` with one more sample: rate ``g`` (rad/s) and its ``|g|²``, specific force ``a``
     (m/s²) and its ``|a|²``."""
     return _new(MotionSums, (
-        m.count + 1, m.gyro_x + gx, m.gyro_y + gy, m.gyro_z + gz, m.gyro_square + w2,
+        m.samples + 1, m.gyro_x + gx, m.gyro_y + gy, m.gyro_z + gz, m.gyro_square + w2,
         m.accel_x + ax, m.accel_y + ay, m.accel_z + az, m.accel_square + a2))

@@ -44,7 +44,7 @@ class GrossErrorMonitor:
         """Judge the finished interval (``span`` s) against the orientation ``q`` (sensor →
         ENU); True when the tilt must be re-aligned. Sets :attr:`quasi_static`."""
         p = self.params
-        inv = 1.0 / motion.count
+        inv = 1.0 / motion.samples
         gx, gy, gz = motion.gyro_x * inv, motion.gyro_y * inv, motion.gyro_z * inv
         ax, ay, az = motion.accel_x * inv, motion.accel_y * inv, motion.accel_z * inv
         a2 = ax * ax + ay * ay + az * az

@@ -59,7 +59,7 @@ class RestMeasurement(NamedTuple):
 def rate_statistics(m: MotionSums) -> tuple[float, float, float, float]:
     """Mean rate (rad/s, per axis) and the variance about it (rad²/s², summed over the axes)
     of the samples summed in ``m``."""
-    inv = 1.0 / m.count
+    inv = 1.0 / m.samples
     mx, my, mz = m.gyro_x * inv, m.gyro_y * inv, m.gyro_z * inv
     return mx, my, mz, max(m.gyro_square * inv - (mx * mx + my * my + mz * mz), 0.0)
 
@@ -82,7 +82,7 @@ class RestDetector:
         """Feed one interval of ``span`` s; the bias measurement of the earlier rest intervals
         that now have ``rest_min_time`` of stillness after them (pooled), if any."""
         p = self.params
-        inv = 1.0 / motion.count
+        inv = 1.0 / motion.samples
         mgx, mgy, mgz, var_g = rate_statistics(motion)
         max_, may, maz = motion.accel_x * inv, motion.accel_y * inv, motion.accel_z * inv
         var_a = max(motion.accel_square * inv - (max_ * max_ + may * may + maz * maz), 0.0)
@@ -97,7 +97,7 @@ class RestDetector:
                   + var_g)
             da = ((max_ - ref.accel_x) ** 2 + (may - ref.accel_y) ** 2
                   + (maz - ref.accel_z) ** 2 + var_a)
-        if dg > snap_g or da > snap_a:  # first interval, or a jolt: start the reference afresh
+        if ref is None or dg > snap_g or da > snap_a:  # first interval, or a jolt: afresh
             ref = RestReference(mgx, mgy, mgz, max_, may, maz)
         else:  # first-order step towards this interval's means
             k = min(1.0, span / REFERENCE_TAU)
@@ -131,4 +131,4 @@ class RestDetector:
         if due is None:
             return None
         mgx, mgy, mgz, var_g = rate_statistics(due)
-        return RestMeasurement(mgx, mgy, mgz, var_g / (3.0 * due.count))
+        return RestMeasurement(mgx, mgy, mgz, var_g / (3.0 * due.samples))
