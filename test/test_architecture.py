@@ -10,6 +10,7 @@ once on a small synthetic package that breaks its rule, so the test can fail.
 from __future__ import annotations
 
 import ast
+import importlib.util
 import subprocess
 import sys
 import textwrap
@@ -153,7 +154,10 @@ def long_functions(mods: dict[str, Path]) -> list[str]:
 
 
 def complex_functions(mods: dict[str, Path]) -> list[str]:
-    """ruff's C901 findings (McCabe complexity over :data:`MAX_COMPLEXITY`) in ``mods``."""
+    """ruff's C901 findings (McCabe complexity over :data:`MAX_COMPLEXITY`) in ``mods``
+    (skips the test where ruff is not installed, e.g. the Python 3.12 run)."""
+    if importlib.util.find_spec("ruff") is None:
+        pytest.skip("ruff is not installed in this environment")
     result = subprocess.run(
         [sys.executable, "-m", "ruff", "check", "--no-cache", "--isolated", "--select", "C901",
          "--config", f"lint.mccabe.max-complexity={MAX_COMPLEXITY}",

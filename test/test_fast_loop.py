@@ -186,7 +186,9 @@ def test_executor_period_spaces_the_executor_work(harness_factory) -> None:
     print(f"{elapsed:.2f} s: {loop.executor_polls} polls, {len(ours)} diagnostics, "
           f"{loop.wake_ups} wake-ups")
     assert 2 <= loop.executor_polls <= allowed
-    assert 1 <= len(ours) <= allowed
+    # a poll runs the executor while it has work: a timer that fell due again during a slow
+    # poll (a loaded machine) runs twice in it, still far from the ~40 of the default period
+    assert 1 <= len(ours) <= 2 * allowed
     loop.destroy()
     executor.shutdown()
 

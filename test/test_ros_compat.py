@@ -30,6 +30,10 @@ from attitude_estimator.ros import codec, compat
 ROOT = Path(__file__).resolve().parents[1]
 _namespaces = itertools.count()
 
+pytestmark = pytest.mark.dds
+"""Every test here needs the real rclpy: the checks read ``Node.__init__`` (outside ``dds``
+tests conftest replaces it with one that refuses), the others start nodes."""
+
 
 # ------------------------------------------------------------------ the checks
 def test_the_installed_rclpy_passes() -> None:

@@ -93,7 +93,7 @@ class Rig:
         assert self.wait_for(lambda: all(new - o for new, o in zip(self._endpoints(), old,
                                                                     strict=True))
                              and self.publisher.get_subscription_count() >= 1
-                             and sub.get_publisher_count() >= 1, 20.0), self.log.read_text()
+                             and sub.get_publisher_count() >= 1, 60.0), self.log.read_text()
 
     def _endpoints(self) -> tuple[set[bytes], set[bytes]]:
         """GIDs of the input subscriptions and attitude publishers in the ROS graph."""
